@@ -1,0 +1,139 @@
+"""Bounded double-integrator law ``u_xi`` and its strict Lyapunov function ``V_xi`` (spec §5).
+
+The law of the paper's reference [23] could not be retrieved; spec §5 reconstructs it from the
+ingredients the paper lists (sigma, rho, k, Omega) and proves the properties the paper uses.
+Per axis, with ``p`` the position error and ``v`` the velocity error::
+
+    sigma(s) = a_s s / sqrt(1 + s^2)          rho(s) = a_r s / sqrt(1 + s^2)
+    u   = -sigma(p) - rho(v)                                   (|u| < a_s + a_r)
+    V   = k (Sigma(p) + I_Omega(v)) + sigma(p) v
+    W   = -dV/dt = k [Omega(v) rho(v) + sigma(p) (Omega(v) - v)] - sigma'(p) v^2
+                   + sigma(p)^2 + sigma(p) rho(v)
+
+Any other bounded law with a strict C^2 Lyapunov function (Assumption IV.1) can be used by the
+controller: it only needs an object with the :class:`BoundedLaw` interface.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+from controller.vec3 import Mat3, Vec3
+
+
+@dataclass(frozen=True)
+class DIEval:
+    """One evaluation of a bounded double-integrator law at (e, ve).
+
+    u: the control (acceleration) [m/s^2]; du_de, du_dve: its Jacobians (3x3);
+    lyap: V_xi; dlyap_de, dlyap_dve: gradients of V_xi; lyap_rate_bound: W_xi = -dV_xi/dt along
+    ``e' = ve, ve' = u``.
+    """
+
+    u: Vec3
+    du_de: Mat3
+    du_dve: Mat3
+    lyap: float
+    dlyap_de: Vec3
+    dlyap_dve: Vec3
+    lyap_rate_bound: float
+
+
+class BoundedLaw(Protocol):
+    """Interface of a bounded double-integrator law (spec §5)."""
+
+    @property
+    def bound(self) -> float:
+        """Upper bound of each component of ``u`` [m/s^2]."""
+        ...
+
+    def evaluate(self, e: Vec3, ve: Vec3) -> DIEval: ...
+
+
+def di_stability_violations(
+    pos_sat_amp: float, vel_sat_amp: float, lyap_weight: float
+) -> list[tuple[str, str]]:
+    """The conditions of spec §5 under which V_xi and W_xi are positive definite, as a list of
+    ``(parameter, message)`` for each one violated (empty when the proof holds)."""
+    a_s, a_r, k = pos_sat_amp, vel_sat_amp, lyap_weight
+    out: list[tuple[str, str]] = []
+    if not k * k > a_s:
+        out.append(("di_lyap_weight", f"k^2 > pos_sat_amp needed (k={k}, a_s={a_s}), spec §5"))
+    if not a_r * a_r < 4.0 * (k * a_r / math.sqrt(2.0) - a_s):
+        out.append(
+            ("vel_sat_amp", f"a_r^2 < 4(k a_r/sqrt2 - a_s) needed (a_r={a_r}, a_s={a_s}, k={k}), spec §5")
+        )
+    if not a_s < a_r / math.sqrt(2.0):
+        out.append(("pos_sat_amp", f"a_s < a_r/sqrt2 needed (a_s={a_s}, a_r={a_r}), spec §5"))
+    return out
+
+
+def shaping(s: float) -> float:
+    """Omega(s): odd, Omega = s on |s| <= 1, s + (|s|-1)^3/6 beyond (spec §5)."""
+    a = abs(s)
+    if a <= 1.0:
+        return s
+    d = a - 1.0
+    return s + math.copysign(d * d * d / 6.0, s)
+
+
+def shaping_integral(v: float) -> float:
+    """I_Omega(v) = integral of Omega from 0 to v."""
+    a = abs(v)
+    if a <= 1.0:
+        return 0.5 * v * v
+    d = a - 1.0
+    return 0.5 * v * v + d * d * d * d / 24.0
+
+
+@dataclass(frozen=True)
+class SaturatedDoubleIntegrator:
+    """The component-wise law of spec §5 with amplitudes a_s (``pos_sat_amp``), a_r
+    (``vel_sat_amp``) and Lyapunov weight k (``lyap_weight``)."""
+
+    pos_sat_amp: float = 0.25
+    vel_sat_amp: float = 0.70
+    lyap_weight: float = 1.0
+
+    @property
+    def bound(self) -> float:
+        return self.pos_sat_amp + self.vel_sat_amp
+
+    def evaluate(self, e: Vec3, ve: Vec3) -> DIEval:
+        a_s, a_r, k = self.pos_sat_amp, self.vel_sat_amp, self.lyap_weight
+        u = [0.0, 0.0, 0.0]
+        du_de = [0.0, 0.0, 0.0]
+        du_dve = [0.0, 0.0, 0.0]
+        dV_de = [0.0, 0.0, 0.0]
+        dV_dve = [0.0, 0.0, 0.0]
+        lyap = 0.0
+        rate_bound = 0.0
+        for i in range(3):
+            p = e[i]
+            v = ve[i]
+            qp = 1.0 + p * p
+            sp = math.sqrt(qp)
+            qv = 1.0 + v * v
+            sv = math.sqrt(qv)
+            sig = a_s * p / sp
+            dsig = a_s / (qp * sp)
+            rho = a_r * v / sv
+            om = shaping(v)
+            u[i] = -sig - rho
+            du_de[i] = -dsig
+            du_dve[i] = -a_r / (qv * sv)
+            dV_de[i] = k * sig + dsig * v
+            dV_dve[i] = k * om + sig
+            lyap += k * (a_s * (sp - 1.0) + shaping_integral(v)) + sig * v
+            rate_bound += k * (om * rho + sig * (om - v)) - dsig * v * v + sig * sig + sig * rho
+        return DIEval(
+            u=(u[0], u[1], u[2]),
+            du_de=((du_de[0], 0.0, 0.0), (0.0, du_de[1], 0.0), (0.0, 0.0, du_de[2])),
+            du_dve=((du_dve[0], 0.0, 0.0), (0.0, du_dve[1], 0.0), (0.0, 0.0, du_dve[2])),
+            lyap=lyap,
+            dlyap_de=(dV_de[0], dV_de[1], dV_de[2]),
+            dlyap_dve=(dV_dve[0], dV_dve[1], dV_dve[2]),
+            lyap_rate_bound=rate_bound,
+        )

@@ -1,0 +1,74 @@
+"""Centre-of-mass / thrust-direction law (18) on x1 = (e, ve, r) (spec §6, corrected).
+
+With ``G(t) = g e3 + p*_cm''(t)``::
+
+    T*   = G + u_xi(e, ve)           n* = T*/||T*||            u = r^T T*
+    ve'  = u_xi - Pi(r) T*           (nominal closed loop)
+    T*'  = p*_cm''' + (du/de) ve + (du/dve) ve'
+    w*   = S(n*) T*' / ||T*||
+    varpi = w* - k_theta S(n*) r - (||T*||/v_theta) S(r) dV_xi/dve
+    V_x1 = V_xi + v_theta (1 - r^T n*),  W_x1 = W_xi + v_theta k_theta xi (2 - xi)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from controller.bounded_di import BoundedLaw
+from controller.vec3 import Vec3, add, axpy, cross, dot, matTvec, matvec, norm, perp, scale, sub
+
+
+@dataclass(frozen=True)
+class CMLawOutput:
+    """thrust_acc: u = r^T T* [m/s^2]; quad_rate: varpi [rad/s, world]; acc_cmd: T*;
+    thrust_dir_cmd: n*; thrust_dir_err: xi1 = 1 - r^T n*; lyap: V_x1; lyap_rate_bound: W_x1;
+    dlyap_dve: dV_x1/dve (used by the estimator)."""
+
+    thrust_acc: float
+    quad_rate: Vec3
+    acc_cmd: Vec3
+    thrust_dir_cmd: Vec3
+    thrust_dir_err: float
+    lyap: float
+    lyap_rate_bound: float
+    dlyap_dve: Vec3
+
+
+def cm_law(
+    di_law: BoundedLaw,
+    gravity: float,
+    thrust_dir_weight: float,
+    thrust_dir_gain: float,
+    cm_pos_err: Vec3,
+    cm_vel_err: Vec3,
+    thrust_dir: Vec3,
+    cm_ref_acc: Vec3,
+    cm_ref_jerk: Vec3,
+) -> CMLawOutput:
+    """Evaluate (18) at x1 = (cm_pos_err, cm_vel_err, thrust_dir), spec §6."""
+    r = thrust_dir
+    di = di_law.evaluate(cm_pos_err, cm_vel_err)
+    acc_cmd = add((cm_ref_acc[0], cm_ref_acc[1], cm_ref_acc[2] + gravity), di.u)
+    acc_norm = norm(acc_cmd)
+    inv = 1.0 / acc_norm
+    n_cmd = scale(inv, acc_cmd)
+    thrust_acc = dot(r, acc_cmd)
+    ve_dot = sub(di.u, perp(r, acc_cmd))
+    acc_cmd_dot = add(cm_ref_jerk, add(matvec(di.du_de, cm_vel_err), matvec(di.du_dve, ve_dot)))
+    rate_ff = scale(inv, cross(n_cmd, acc_cmd_dot))
+    quad_rate = sub(
+        sub(rate_ff, scale(thrust_dir_gain, cross(n_cmd, r))),
+        scale(acc_norm / thrust_dir_weight, cross(r, di.dlyap_dve)),
+    )
+    xi = 1.0 - dot(r, n_cmd)
+    dxi_dve = scale(-inv, matTvec(di.du_dve, perp(n_cmd, r)))
+    return CMLawOutput(
+        thrust_acc=thrust_acc,
+        quad_rate=quad_rate,
+        acc_cmd=acc_cmd,
+        thrust_dir_cmd=n_cmd,
+        thrust_dir_err=xi,
+        lyap=di.lyap + thrust_dir_weight * xi,
+        lyap_rate_bound=di.lyap_rate_bound + thrust_dir_weight * thrust_dir_gain * xi * (2.0 - xi),
+        dlyap_dve=axpy(thrust_dir_weight, dxi_dve, di.dlyap_dve),
+    )

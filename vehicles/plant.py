@@ -1,0 +1,132 @@
+"""The original plant (1)-(5) of the paper on z = (p, v, P, V, R), spec §2, integrated with a
+fixed-step classical Runge-Kutta scheme.
+
+The state is a flat list of 21 floats: load position p (0-2), load velocity v (3-5), quadrotor
+position P (6-8), quadrotor velocity V (9-11) and the attitude R row-major (12-20), world frame z
+up. ``R' = S(varpi) R``; the thrust direction is ``r = R e3``. Hot-path code: scalar floats only.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+from controller.types import VehicleState
+from controller.vec3 import Vec3, orthonormalized
+
+STATE_SIZE = 21
+
+
+def state_to_list(state: VehicleState) -> list[float]:
+    a = state.attitude
+    return [*state.load_pos, *state.load_vel, *state.quad_pos, *state.quad_vel, *a[0], *a[1], *a[2]]
+
+
+def list_to_state(s: Sequence[float]) -> VehicleState:
+    return VehicleState(
+        quad_pos=(s[6], s[7], s[8]),
+        quad_vel=(s[9], s[10], s[11]),
+        load_pos=(s[0], s[1], s[2]),
+        load_vel=(s[3], s[4], s[5]),
+        attitude=((s[12], s[13], s[14]), (s[15], s[16], s[17]), (s[18], s[19], s[20])),
+    )
+
+
+def plant_rhs(
+    s: Sequence[float],
+    total_thrust: float,
+    quad_rate: Vec3,
+    link_torque: Vec3,
+    quad_mass: float,
+    load_mass: float,
+    gravity: float,
+    external_force: Vec3 | None = None,
+) -> list[float]:
+    """z' = f_z(z, u_z) of spec §2 with the true thrust ``total_thrust = U + b`` [N].
+
+    ``T/m = [(U + b) r^T n + (M/L)||V - v||^2]/(M + m)`` keeps the m -> 0 limit finite; the link
+    length is taken as the current ||P - p|| (equal to L on the constraint set). A joint torque
+    with ``load_mass == 0`` is undefined (infinite link acceleration) and raises.
+    ``external_force`` [N] acts on the quadrotor (turbulence, wind); None for none.
+    """
+    px, py, pz, vx, vy, vz, Px, Py, Pz, Vx, Vy, Vz = s[0:12]
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = s[12:21]
+    dx, dy, dz = Px - px, Py - py, Pz - pz
+    length = math.sqrt(dx * dx + dy * dy + dz * dz)
+    inv = 1.0 / length
+    nx, ny, nz = dx * inv, dy * inv, dz * inv
+    ux, uy, uz = Vx - vx, Vy - vy, Vz - vz
+    big, small = quad_mass, load_mass
+    tot = big + small
+    t_per_m = (total_thrust * (r02 * nx + r12 * ny + r22 * nz) + big * inv * (ux * ux + uy * uy + uz * uz)) / tot
+    ab = total_thrust / big
+    am = small / big * t_per_m
+    # load: v' = (T/m) n + S(n) tau/(m L) - g e3 ; quad: V' = (U+b)/M r - (m/M)(T/m) n - S(n) tau/(M L) - g e3
+    alx, aly, alz = t_per_m * nx, t_per_m * ny, t_per_m * nz - gravity
+    aqx, aqy, aqz = ab * r02 - am * nx, ab * r12 - am * ny, ab * r22 - am * nz - gravity
+    tx, ty, tz = link_torque
+    if tx != 0.0 or ty != 0.0 or tz != 0.0:
+        if small <= 0.0:
+            raise ValueError("link_torque: a joint torque needs a positive load mass")
+        sx, sy, sz = ny * tz - nz * ty, nz * tx - nx * tz, nx * ty - ny * tx
+        kl, kq = inv / small, inv / big
+        alx, aly, alz = alx + kl * sx, aly + kl * sy, alz + kl * sz
+        aqx, aqy, aqz = aqx - kq * sx, aqy - kq * sy, aqz - kq * sz
+    if external_force is not None:
+        fx, fy, fz = external_force
+        aqx, aqy, aqz = aqx + fx / big, aqy + fy / big, aqz + fz / big
+    wx, wy, wz = quad_rate
+    return [
+        vx, vy, vz, alx, aly, alz, Vx, Vy, Vz, aqx, aqy, aqz,
+        wy * r20 - wz * r10, wy * r21 - wz * r11, wy * r22 - wz * r12,
+        wz * r00 - wx * r20, wz * r01 - wx * r21, wz * r02 - wx * r22,
+        wx * r10 - wy * r00, wx * r11 - wy * r01, wx * r12 - wy * r02,
+    ]
+
+
+Rhs = Callable[[float, list[float]], list[float]]
+
+
+def rk4_step(f: Rhs, t: float, s: list[float], h: float) -> list[float]:
+    """One classical Runge-Kutta step of ``s' = f(t, s)``."""
+    h2 = 0.5 * h
+    k1 = f(t, s)
+    k2 = f(t + h2, [a + h2 * b for a, b in zip(s, k1, strict=True)])
+    k3 = f(t + h2, [a + h2 * b for a, b in zip(s, k2, strict=True)])
+    k4 = f(t + h, [a + h * b for a, b in zip(s, k3, strict=True)])
+    h6 = h / 6.0
+    return [a + h6 * (b + 2.0 * (c + d) + e) for a, b, c, d, e in zip(s, k1, k2, k3, k4, strict=True)]
+
+
+def constraint_drift(s: Sequence[float], link_length: float) -> tuple[float, float]:
+    """(|‖P − p‖ − L| [m], |(V − v)·(P − p)|/L [m/s]): distance from the constraint set Ω_z."""
+    dx, dy, dz = s[6] - s[0], s[7] - s[1], s[8] - s[2]
+    ux, uy, uz = s[9] - s[3], s[10] - s[4], s[11] - s[5]
+    length = math.sqrt(dx * dx + dy * dy + dz * dz)
+    return abs(length - link_length), abs(dx * ux + dy * uy + dz * uz) / link_length
+
+
+def project_to_constraints(s: list[float], quad_mass: float, load_mass: float, link_length: float) -> None:
+    """Re-project ``s`` in place onto Ω_z keeping the centre of mass and its velocity, and
+    re-orthonormalise R (keeping r = R e3's direction)."""
+    tot = quad_mass + load_mass
+    fq, fl = quad_mass / tot, load_mass / tot
+    p = s[0:3]
+    v = s[3:6]
+    P = s[6:9]
+    V = s[9:12]
+    cm = [fq * P[i] + fl * p[i] for i in range(3)]
+    vcm = [fq * V[i] + fl * v[i] for i in range(3)]
+    d = [P[i] - p[i] for i in range(3)]
+    dn = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    n = [d[i] / dn for i in range(3)]
+    rel = [V[i] - v[i] for i in range(3)]
+    rn = rel[0] * n[0] + rel[1] * n[1] + rel[2] * n[2]
+    rel = [rel[i] - rn * n[i] for i in range(3)]
+    for i in range(3):
+        s[i] = cm[i] - fq * link_length * n[i]
+        s[6 + i] = cm[i] + fl * link_length * n[i]
+        s[3 + i] = vcm[i] - fq * rel[i]
+        s[9 + i] = vcm[i] + fl * rel[i]
+    rot = orthonormalized(((s[12], s[13], s[14]), (s[15], s[16], s[17]), (s[18], s[19], s[20])))
+    s[12:21] = [*rot[0], *rot[1], *rot[2]]
