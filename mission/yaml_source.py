@@ -1,0 +1,274 @@
+"""YAML documents with line numbers, and a small reader that validates them key by key.
+
+Every error is a :class:`FileError` whose message is one line:
+``FILE:LINE: key.path: what was expected``. The mission and scenario parsers are built on
+:class:`Section`, so both report errors the same way.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+
+T = TypeVar("T")
+KeyPath = tuple[str | int, ...]
+
+
+class FileError(Exception):
+    """A user error in an input file: one line naming the file, the line and the key path."""
+
+    def __init__(self, path: str, line: int | None, key_path: KeyPath, message: str) -> None:
+        self.path = path
+        self.line = line
+        self.key_path = key_path
+        self.message = message
+        where = f"{path}:{line}" if line is not None else path
+        key = format_key_path(key_path)
+        super().__init__(f"{where}: {key + ': ' if key else ''}{message}")
+
+
+def format_key_path(key_path: KeyPath) -> str:
+    out = ""
+    for k in key_path:
+        if isinstance(k, int):
+            out += f"[{k}]"
+        else:
+            out += ("." if out else "") + str(k)
+    return out
+
+
+class _LineLoader(yaml.SafeLoader):
+    """SafeLoader that refuses duplicate keys."""
+
+
+def _construct_mapping(loader: _LineLoader, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+    seen: set[Any] = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=True)  # type: ignore[no-untyped-call]
+        if key in seen:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"duplicate key {key!r}", key_node.start_mark
+            )
+        seen.add(key)
+    return loader.construct_mapping(node, deep=deep)
+
+
+_LineLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+def _collect_lines(node: yaml.Node, path: KeyPath, lines: dict[KeyPath, int]) -> None:
+    lines[path] = node.start_mark.line + 1
+    if isinstance(node, yaml.MappingNode):
+        for k, v in node.value:
+            if isinstance(k, yaml.ScalarNode):
+                lines[(*path, k.value)] = k.start_mark.line + 1
+                _collect_lines(v, (*path, k.value), lines)
+                lines[(*path, k.value)] = k.start_mark.line + 1
+    elif isinstance(node, yaml.SequenceNode):
+        for i, v in enumerate(node.value):
+            _collect_lines(v, (*path, i), lines)
+
+
+@dataclass(frozen=True)
+class Document:
+    """A parsed YAML document: its data, the file name for messages, the source text and the
+    line of every key path."""
+
+    path: str
+    text: str
+    data: Any
+    lines: dict[KeyPath, int]
+
+    def line(self, key_path: KeyPath) -> int | None:
+        while key_path not in self.lines and key_path:
+            key_path = key_path[:-1]
+        return self.lines.get(key_path)
+
+    def error(self, key_path: KeyPath, message: str) -> FileError:
+        return FileError(self.path, self.line(key_path), key_path, message)
+
+    def root(self) -> Section:
+        if not isinstance(self.data, dict):
+            raise FileError(self.path, 1, (), f"expected a mapping at the top level, got {_kind(self.data)}")
+        return Section(self, (), self.data)
+
+
+def parse_text(text: str, path: str) -> Document:
+    """Parse YAML ``text``; syntax errors become a one-line :class:`FileError`."""
+    try:
+        node = yaml.compose(text, Loader=_LineLoader)
+        data = yaml.load(text, Loader=_LineLoader)  # noqa: S506 - SafeLoader subclass
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        line = mark.line + 1 if mark is not None else None
+        problem = (exc.problem or exc.context or "invalid YAML").strip()
+        raise FileError(path, line, (), f"invalid YAML: {problem}") from None
+    except yaml.YAMLError as exc:
+        raise FileError(path, None, (), f"invalid YAML: {str(exc).splitlines()[0]}") from None
+    lines: dict[KeyPath, int] = {}
+    if node is not None:
+        _collect_lines(node, (), lines)
+    return Document(path, text, data, lines)
+
+
+def load_file(path: str | Path) -> Document:
+    """Read and parse a YAML file; an unreadable file becomes a :class:`FileError`."""
+    p = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise FileError(p, None, (), "no such file") from None
+    except IsADirectoryError:
+        raise FileError(p, None, (), "is a directory, expected a YAML file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise FileError(p, None, (), f"cannot read: {exc}") from None
+    return parse_text(text, p)
+
+
+def _kind(value: Any) -> str:
+    if value is None:
+        return "nothing (null)"
+    if isinstance(value, bool):
+        return f"a boolean ({value})"
+    if isinstance(value, (int, float)):
+        return f"a number ({value})"
+    if isinstance(value, str):
+        return f"a string ({value!r})"
+    if isinstance(value, list):
+        return "a list"
+    if isinstance(value, dict):
+        return "a mapping"
+    return type(value).__name__
+
+
+_MISSING = object()
+
+
+class Section:
+    """A mapping in a document, read key by key. Each getter validates and records the key;
+    :meth:`finish` refuses any key that was not read."""
+
+    def __init__(self, doc: Document, key_path: KeyPath, data: dict[Any, Any]) -> None:
+        self.doc = doc
+        self.key_path = key_path
+        self.data = data
+        self._used: set[Any] = set()
+
+    def error(self, key: str | int | None, message: str) -> FileError:
+        path = self.key_path if key is None else (*self.key_path, key)
+        return self.doc.error(path, message)
+
+    def has(self, key: str) -> bool:
+        return key in self.data
+
+    def raw(self, key: str, default: Any = _MISSING) -> Any:
+        self._used.add(key)
+        if key not in self.data:
+            if default is _MISSING:
+                raise self.error(None, f"missing required key '{key}'")
+            return default
+        return self.data[key]
+
+    def number(
+        self,
+        key: str,
+        default: Any = _MISSING,
+        *,
+        positive: bool = False,
+        non_negative: bool = False,
+        integer: bool = False,
+        allow_none: bool = False,
+        unit: str = "",
+    ) -> Any:
+        value = self.raw(key, default)
+        if value is None and allow_none:
+            return None
+        what = "an integer" if integer else "a number"
+        if positive:
+            what = "a positive " + what.split(" ", 1)[1]
+        elif non_negative:
+            what += " >= 0"
+        if unit:
+            what += f" [{unit}]"
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.error(key, f"expected {what}, got {_kind(value)}")
+        if not math.isfinite(value) or (integer and int(value) != value):
+            raise self.error(key, f"expected {what}, got {value!r}")
+        if positive and value <= 0:
+            raise self.error(key, f"expected {what}, got {value!r}")
+        if non_negative and value < 0:
+            raise self.error(key, f"expected {what}, got {value!r}")
+        return int(value) if integer else float(value)
+
+    def boolean(self, key: str, default: Any = _MISSING) -> bool:
+        value = self.raw(key, default)
+        if not isinstance(value, bool):
+            raise self.error(key, f"expected true or false, got {_kind(value)}")
+        return value
+
+    def string(self, key: str, default: Any = _MISSING, *, choices: tuple[str, ...] | None = None) -> str:
+        value = self.raw(key, default)
+        if not isinstance(value, str) or not value:
+            expected = f"one of {', '.join(choices)}" if choices else "a non-empty string"
+            raise self.error(key, f"expected {expected}, got {_kind(value)}")
+        if choices is not None and value not in choices:
+            raise self.error(key, f"expected one of {', '.join(choices)}, got {value!r}")
+        return value
+
+    def vec3(self, key: str, default: Any = _MISSING, *, unit_vector: bool = False) -> tuple[float, float, float]:
+        value = self.raw(key, default)
+        return self.as_vec3(key, value, unit_vector=unit_vector)
+
+    def as_vec3(self, key: str | int, value: Any, *, unit_vector: bool = False) -> tuple[float, float, float]:
+        what = "a unit vector [x, y, z]" if unit_vector else "a list of 3 numbers [x, y, z]"
+        if (
+            not isinstance(value, (list, tuple))
+            or len(value) != 3
+            or any(isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) for v in value)
+        ):
+            raise self.error(key, f"expected {what}, got {_kind(value) if not isinstance(value, list) else value}")
+        v = (float(value[0]), float(value[1]), float(value[2]))
+        if unit_vector and abs(math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2) - 1.0) > 1e-6:
+            raise self.error(key, f"expected a unit vector (norm 1), got {list(value)}")
+        return v
+
+    def section(self, key: str, default: Any = _MISSING) -> Section:
+        value = self.raw(key, {} if default is _MISSING else default)
+        if key not in self.data and default is _MISSING:
+            raise self.error(None, f"missing required key '{key}'")
+        if value is None:
+            value = {}
+        if not isinstance(value, dict):
+            raise self.error(key, f"expected a mapping, got {_kind(value)}")
+        return Section(self.doc, (*self.key_path, key), value)
+
+    def items(self, key: str, default: Any = _MISSING) -> Iterator[tuple[int, Any]]:
+        value = self.raw(key, default)
+        if not isinstance(value, list):
+            raise self.error(key, f"expected a list, got {_kind(value)}")
+        yield from enumerate(value)
+
+    def subsection(self, key: str | int, value: Any) -> Section:
+        """A mapping found inside a list item or a union-typed value."""
+        if not isinstance(value, dict):
+            raise self.error(key, f"expected a mapping, got {_kind(value)}")
+        return Section(self.doc, (*self.key_path, key), value)
+
+    def apply(self, key: str, fn: Callable[[], T]) -> T:
+        """Run ``fn`` and turn a ValueError it raises into an error at ``key``."""
+        try:
+            return fn()
+        except ValueError as exc:
+            raise self.error(key, str(exc)) from None
+
+    def finish(self) -> None:
+        for key in self.data:
+            if key not in self._used:
+                known = sorted(str(k) for k in self._used)
+                hint = f" (known keys: {', '.join(known)})" if known else ""
+                raise self.error(key if isinstance(key, str) else str(key), f"unknown key{hint}")
