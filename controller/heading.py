@@ -45,3 +45,14 @@ def with_heading_rate(
     err = wrap_angle(heading_of(attitude) - heading_ref)
     lam = (-heading_gain * err * h2 - coupling) / r[2]
     return axpy(lam, r, rate_perp)
+
+
+def attitude_from(thrust_dir: Vec3, heading: float) -> Mat3:
+    """The rotation R with ``R e3 = thrust_dir`` whose body x axis has heading ``heading`` [rad]
+    (b1 = the unit part of (cos psi, sin psi, 0) perpendicular to r)."""
+    r = thrust_dir
+    b1 = perp(r, (math.cos(heading), math.sin(heading), 0.0))
+    s = 1.0 / math.sqrt(b1[0] * b1[0] + b1[1] * b1[1] + b1[2] * b1[2])
+    b1 = (s * b1[0], s * b1[1], s * b1[2])
+    b2 = cross(r, b1)
+    return ((b1[0], b2[0], r[0]), (b1[1], b2[1], r[1]), (b1[2], b2[2], r[2]))

@@ -37,6 +37,20 @@ ExternalForce = Callable[[float, VehicleState], Vec3]
 """``force(t, state) -> F`` [N] on the quadrotor, world frame; held over each physics step."""
 
 
+class SimulationDivergedError(RuntimeError):
+    """The integration broke down (non-finite state, or the state left the constraint set by more
+    than the integrator can correct): the closed loop is unstable at this physics step."""
+
+    def __init__(self, t: float, reason: str) -> None:
+        super().__init__(f"simulation diverged at t = {t:.3f} s: {reason}")
+        self.t = t
+        self.reason = reason
+
+
+# Drift from the constraint set, relative to the link length, past which a step is a breakdown.
+_MAX_RELATIVE_DRIFT = 1e-3
+
+
 def steps_in(duration: float, step: float, what: str) -> int:
     """The whole number of ``step`` in ``duration``; raises naming ``what`` when it is not one."""
     n = round(duration / step)
@@ -127,12 +141,23 @@ class SimulatedVehicle:
 
     def _finish_step(self) -> None:
         veh = self._plant.vehicle
+        if not all(math.isfinite(x) for x in self._s):
+            raise SimulationDivergedError(self._t, "the state is no longer finite")
         d, dv = constraint_drift(self._s, veh.link_length)
+        if d > _MAX_RELATIVE_DRIFT * veh.link_length:
+            raise SimulationDivergedError(self._t, f"link length off by {d:.3g} m in one step")
         if d > self.max_constraint_drift:
             self.max_constraint_drift = d
         if dv > self.max_velocity_constraint_drift:
             self.max_velocity_constraint_drift = dv
         project_to_constraints(self._s, veh.quad_mass, veh.load_mass, veh.link_length)
+
+    def _rk4(self, f: Callable[[float, list[float]], list[float]], t: float, s: list[float], h: float) -> list[float]:
+        try:
+            return rk4_step(f, t, s, h)
+        except (ZeroDivisionError, OverflowError):
+            self._t = t
+            raise SimulationDivergedError(t, "the link collapsed (zero length) or a value overflowed") from None
 
     def advance(self, duration: float) -> None:
         """Integrate the plant for ``duration`` [s] (a whole number of physics steps) holding the
@@ -152,9 +177,9 @@ class SimulatedVehicle:
             def f(_t: float, s: list[float], force: Vec3 | None = force) -> list[float]:
                 return plant_rhs(s, total, rate, torque, big, small, g, force)
 
-            self._s = rk4_step(f, t, self._s, h)
+            self._s = self._rk4(f, t, self._s, h)
+            self._t = start + (k + 1) * h
             self._finish_step()
-        self._t = start + n * h
 
     def advance_closed_loop(self, duration: float, feedback: Feedback, aux: float) -> float:
         """Integrate the plant with ``feedback`` evaluated at every Runge-Kutta stage and the
@@ -177,9 +202,9 @@ class SimulatedVehicle:
             return out
 
         for k in range(n):
-            ext = rk4_step(f, start + k * h, [*self._s, aux], h)
+            ext = self._rk4(f, start + k * h, [*self._s, aux], h)
             aux = ext[21]
             self._s = ext[:21]
+            self._t = start + (k + 1) * h
             self._finish_step()
-        self._t = start + n * h
         return aux

@@ -1,0 +1,260 @@
+"""Closed-loop simulation scenarios (`aeromanip sim SCENARIO`): the YAML format and its parser.
+
+The format is documented in the README; ``fig2`` is the paper's Fig. 2 scenario, shipped in
+``mission/scenarios/``. Every error is a one-line :class:`mission.yaml_source.FileError`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+from controller.params import Gains, ParameterError, VehicleParams
+from controller.references import CircleRef, CompositeRef, FixedDirRef, PointRef, SwingDirRef
+from controller.vec3 import E3, Vec3, cross, dot, norm
+from mission.yaml_source import Document, FileError, Section, load_file, parse_text
+
+SCENARIO_DIR = Path(__file__).parent / "scenarios"
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """Initial condition, world frame z up: quadrotor position/velocity [m, m/s], link direction
+    (unit, load → quadrotor), link rate [rad/s] (perpendicular to link_dir), thrust direction."""
+
+    quad_pos: Vec3 = (0.0, 0.0, 0.0)
+    quad_vel: Vec3 = (0.0, 0.0, 0.0)
+    link_dir: Vec3 = E3
+    link_rate: Vec3 = (0.0, 0.0, 0.0)
+    thrust_dir: Vec3 = E3
+
+
+@dataclass(frozen=True)
+class MassEvent:
+    """At time ``t`` [s] the plant's load mass becomes ``load_mass`` [kg] and the controller's
+    ``controller_load_mass`` (the same unless given: a stale controller for experiments)."""
+
+    t: float
+    load_mass: float
+    controller_load_mass: float
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A closed-loop simulation: the true vehicle, the controller gains, the disturbance b [N],
+    estimator on/off, duration [s], the control mode (``None`` = continuous, else a rate in Hz),
+    the physics step [s] of sampled-data runs, the RK4 step [s] of continuous runs, the optional
+    joint-torque rate [Hz], the initial state, the references and the load-mass events."""
+
+    name: str
+    vehicle: VehicleParams
+    gains: Gains
+    disturbance: float
+    estimator: bool
+    duration: float
+    control_rate: float | None
+    physics_step: float
+    continuous_step: float
+    torque_rate: float | None
+    initial: InitialState
+    reference: CompositeRef
+    events: tuple[MassEvent, ...]
+
+
+def shipped_scenarios() -> list[str]:
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))
+
+
+def resolve_scenario_path(name_or_path: str) -> Path:
+    """A shipped scenario's name (``fig2``) or a file path."""
+    p = Path(name_or_path)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        return p
+    shipped = SCENARIO_DIR / f"{name_or_path}.yaml"
+    if shipped.exists():
+        return shipped
+    names = ", ".join(shipped_scenarios())
+    raise FileError(name_or_path, None, (), f"no such file, and not a shipped scenario ({names})")
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    path = resolve_scenario_path(name_or_path)
+    return _parse(load_file(path), path.stem)
+
+
+def parse_scenario(text: str, path: str) -> Scenario:
+    return _parse(parse_text(text, path), Path(path).stem)
+
+
+def _params(sec: Section, cls: type, exclude: tuple[str, ...] = ()) -> dict[str, object]:
+    """Read every field of the dataclass ``cls`` present in ``sec`` (type-checked as numbers or
+    strings after the field's default)."""
+    out: dict[str, object] = {}
+    for f in fields(cls):
+        if f.name in exclude or not sec.has(f.name):
+            continue
+        if isinstance(f.default, str):
+            out[f.name] = sec.string(f.name)
+        elif isinstance(f.default, int) and not isinstance(f.default, bool) and not isinstance(f.default, float):
+            out[f.name] = sec.number(f.name, integer=True)
+        else:
+            out[f.name] = sec.number(f.name)
+    return out
+
+
+def _build(sec: Section, cls: type, values: dict[str, object]) -> object:
+    try:
+        return cls(**values)
+    except ParameterError as exc:
+        raise sec.error(exc.name, exc.message) from None
+
+
+def _parse(doc: Document, name: str) -> Scenario:
+    root = doc.root()
+    vsec = root.section("vehicle", None)
+    vehicle = _build(vsec, VehicleParams, _params(vsec, VehicleParams))
+    vsec.finish()
+    assert isinstance(vehicle, VehicleParams)
+    csec = root.section("controller", None)
+    gains = _build(csec, Gains, _params(csec, Gains))
+    csec.finish()
+    assert isinstance(gains, Gains)
+    disturbance = root.number("disturbance", 0.1, unit="N")
+    estimator = root.boolean("estimator", True)
+    duration = root.number("duration", 90.0, positive=True, unit="s")
+
+    control = root.raw("control", "continuous")
+    if control == "continuous":
+        control_rate = None
+    elif isinstance(control, (int, float)) and not isinstance(control, bool) and control > 0 and math.isfinite(control):
+        control_rate = float(control)
+    else:
+        raise root.error("control", f"expected 'continuous' or a positive control rate in Hz, got {control!r}")
+    physics_step = root.number("physics_step", 0.001, positive=True, unit="s")
+    continuous_step = root.number("continuous_step", 0.01, positive=True, unit="s")
+    torque_rate = root.number("torque_rate", None, positive=True, allow_none=True, unit="Hz")
+    if control_rate is not None:
+        check_rates(root, control_rate, torque_rate, physics_step)
+    elif torque_rate is not None:
+        raise root.error("torque_rate", "needs a sampled control rate (control: HZ), not continuous")
+
+    isec = root.section("initial", None)
+    initial = InitialState(
+        quad_pos=isec.vec3("quad_pos", (0.0, 0.0, 0.0)),
+        quad_vel=isec.vec3("quad_vel", (0.0, 0.0, 0.0)),
+        link_dir=isec.vec3("link_dir", [0.0, 0.0, 1.0], unit_vector=True),
+        link_rate=isec.vec3("link_rate", (0.0, 0.0, 0.0)),
+        thrust_dir=isec.vec3("thrust_dir", [0.0, 0.0, 1.0], unit_vector=True),
+    )
+    if abs(dot(initial.link_rate, initial.link_dir)) > 1e-9 * max(1.0, norm(initial.link_rate)):
+        raise isec.error("link_rate", "expected a vector perpendicular to link_dir")
+    isec.finish()
+
+    rsec = root.section("reference", None)
+    reference = CompositeRef(_position_ref(rsec), _direction_ref(rsec), heading=0.0)
+    rsec.finish()
+
+    events: list[MassEvent] = []
+    last_t = -math.inf
+    for i, item in root.items("events", []):
+        esec = root.subsection("events", item)
+        esec.key_path = ("events", i)
+        t = esec.number("t", positive=False, non_negative=True, unit="s")
+        if t < last_t:
+            raise esec.error("t", f"expected events in time order, {t} comes after {last_t}")
+        last_t = t
+        m = esec.number("load_mass", non_negative=True, unit="kg")
+        mc = esec.number("controller_load_mass", m, non_negative=True, unit="kg")
+        esec.finish()
+        events.append(MassEvent(t, m, mc))
+    root.finish()
+    return Scenario(
+        name=name,
+        vehicle=vehicle,
+        gains=gains,
+        disturbance=disturbance,
+        estimator=estimator,
+        duration=duration,
+        control_rate=control_rate,
+        physics_step=physics_step,
+        continuous_step=continuous_step,
+        torque_rate=torque_rate,
+        initial=initial,
+        reference=reference,
+        events=tuple(events),
+    )
+
+
+def divides(period: float, step: float) -> bool:
+    n = round(period / step)
+    return n >= 1 and abs(n * step - period) <= 1e-9 * period
+
+
+def rate_problem(control_rate: float, torque_rate: float | None, physics_step: float) -> tuple[str, str] | None:
+    """``(key, message)`` when the physics step does not divide the control (or torque) period
+    or the torque rate is not a multiple of the control rate; None when the rates fit."""
+    if not divides(1.0 / control_rate, physics_step):
+        return "physics_step", f"expected a step dividing the control period 1/{control_rate:g} s, got {physics_step}"
+    if torque_rate is not None:
+        k = round(torque_rate / control_rate)
+        if k < 1 or abs(k * control_rate - torque_rate) > 1e-9 * torque_rate:
+            return "torque_rate", f"expected a multiple of the control rate {control_rate:g} Hz, got {torque_rate}"
+        if not divides(1.0 / torque_rate, physics_step):
+            return "physics_step", f"expected a step dividing the torque period 1/{torque_rate:g} s, got {physics_step}"
+    return None
+
+
+def check_rates(sec: Section, control_rate: float, torque_rate: float | None, physics_step: float) -> None:
+    """Raise a file error at the offending key when :func:`rate_problem` finds one."""
+    problem = rate_problem(control_rate, torque_rate, physics_step)
+    if problem is not None:
+        raise sec.error(*problem)
+
+
+def _one_of(sec: Section, key: str, kinds: tuple[str, ...]) -> tuple[str, Section | None]:
+    value = sec.raw(key, None)
+    if value is None:
+        return "", None
+    if not isinstance(value, dict) or len(value) != 1 or next(iter(value)) not in kinds:
+        raise sec.error(key, f"expected a mapping with one of {', '.join(kinds)}")
+    kind = next(iter(value))
+    return kind, Section(sec.doc, (*sec.key_path, key), value)
+
+
+def _position_ref(rsec: Section) -> CircleRef | PointRef:
+    kind, sub = _one_of(rsec, "quad_pos", ("circle", "point"))
+    if sub is None:
+        return CircleRef()
+    if kind == "point":
+        return PointRef(sub.vec3("point"))
+    csec = sub.section("circle")
+    ref = CircleRef(
+        center=csec.vec3("center", (0.0, 0.0, 0.0)),
+        radius=csec.number("radius", 1.0, positive=True, unit="m"),
+        rev_per_s=csec.number("rev_per_s", 0.2, unit="rev/s"),
+        phase=csec.number("phase", 0.0, unit="rad"),
+    )
+    csec.finish()
+    return ref
+
+
+def _direction_ref(rsec: Section) -> SwingDirRef | FixedDirRef:
+    kind, sub = _one_of(rsec, "link_dir", ("swing", "fixed"))
+    if sub is None:
+        return SwingDirRef()
+    if kind == "fixed":
+        return FixedDirRef(sub.vec3("fixed", unit_vector=True))
+    ssec = sub.section("swing")
+    ref = SwingDirRef(
+        amplitude=ssec.number("amplitude", math.pi / 4, unit="rad"),
+        frequency=ssec.number("frequency", math.pi / 5, unit="rad/s"),
+    )
+    ssec.finish()
+    return ref
+
+
+def initial_link_velocity(initial: InitialState, link_length: float) -> Vec3:
+    """V - v = L (w x n) for the initial link rate."""
+    c = cross(initial.link_rate, initial.link_dir)
+    return (link_length * c[0], link_length * c[1], link_length * c[2])
