@@ -1,0 +1,367 @@
+"""What the backends and the sim vehicle must know about ArduPilot Copter and PX4 multicopters.
+
+Pure data and functions, no I/O: flight-mode numbers, the parameters that decide how a
+``SET_ATTITUDE_TARGET`` stream of body rates and normalised thrust is obeyed, their stock
+values, the checks run before arming (each failing with a one-line reason) and the values
+``--configure`` sets.
+
+ArduPilot Copter flies the stream in GUIDED_NOGPS (or GUIDED). It reads the thrust field as a
+climb-rate demand unless GUID_OPTIONS bit 3 (value 8) is set, multiplies raw thrust by
+1/cos(tilt) unless ATC_ANGLE_BOOST = 0, and after GUID_TIMEOUT [s] without a setpoint levels,
+zeroes the rates and holds altitude (staying armed, in mode). PX4 accepts OFFBOARD only after the
+stream has run at >= 2 Hz for about a second, and after COM_OF_LOSS_T [s] without a setpoint
+takes the COM_OBL_RC_ACT action.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Literal
+
+AutopilotName = Literal["ardupilot", "px4"]
+AUTOPILOTS: tuple[AutopilotName, ...] = ("ardupilot", "px4")
+
+# MAVLink enum values used here (common.xml)
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+MAV_AUTOPILOT_PX4 = 12
+MAV_AUTOPILOT_INVALID = 8
+MAV_TYPE_QUADROTOR = 2
+MAV_TYPE_GCS = 6
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_PARAM_TYPE_INT8 = 2
+MAV_PARAM_TYPE_INT32 = 6
+MAV_PARAM_TYPE_REAL32 = 9
+
+# SET_ATTITUDE_TARGET type_mask bits
+TYPEMASK_ROLL_RATE_IGNORE = 1
+TYPEMASK_PITCH_RATE_IGNORE = 2
+TYPEMASK_YAW_RATE_IGNORE = 4
+TYPEMASK_RATES_IGNORE = 7
+TYPEMASK_THROTTLE_IGNORE = 64
+TYPEMASK_ATTITUDE_IGNORE = 128
+RATES_AND_THRUST_TYPE_MASK = TYPEMASK_ATTITUDE_IGNORE
+"""type_mask 128: attitude ignored; body rates (FRD, rad/s) and normalised thrust used."""
+
+GUID_OPTIONS_THRUST_BIT = 8
+"""GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET thrust is thrust, not a climb rate."""
+PX4_RCL_EXCEPT_OFFBOARD_BIT = 4
+"""COM_RCL_EXCEPT bit 2: ignore RC loss in OFFBOARD."""
+
+
+# -- flight modes ------------------------------------------------------------------------------
+ARDUCOPTER_MODES: dict[str, int] = {
+    "STABILIZE": 0, "ACRO": 1, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6,
+    "CIRCLE": 7, "LAND": 9, "DRIFT": 11, "SPORT": 13, "POSHOLD": 16, "BRAKE": 17,
+    "GUIDED_NOGPS": 20, "SMART_RTL": 21,
+}  # fmt: skip
+
+PX4_MODES: dict[str, tuple[int, int]] = {
+    "MANUAL": (1, 0), "ALTCTL": (2, 0), "POSCTL": (3, 0), "AUTO_READY": (4, 1),
+    "AUTO_TAKEOFF": (4, 2), "AUTO_LOITER": (4, 3), "AUTO_MISSION": (4, 4), "AUTO_RTL": (4, 5),
+    "AUTO_LAND": (4, 6), "ACRO": (5, 0), "OFFBOARD": (6, 0), "STABILIZED": (7, 0),
+}  # fmt: skip
+"""PX4 (main mode, sub mode); ``custom_mode = main << 16 | sub << 24``."""
+
+PX4_OFFBOARD_LOSS_ACTIONS: dict[int, str] = {
+    0: "POSCTL", 1: "ALTCTL", 2: "MANUAL", 3: "AUTO_RTL", 4: "AUTO_LAND", 5: "AUTO_LOITER",
+    6: "TERMINATE", 7: "DISARM",
+}  # fmt: skip
+"""COM_OBL_RC_ACT values and the mode PX4 switches to."""
+
+
+class ModeError(ValueError):
+    """An unknown flight-mode name or number."""
+
+
+def custom_mode(autopilot: AutopilotName, mode: str) -> int:
+    """The HEARTBEAT ``custom_mode`` of a named mode."""
+    name = mode.upper()
+    if autopilot == "ardupilot":
+        if name not in ARDUCOPTER_MODES:
+            raise ModeError(f"unknown ArduCopter mode {mode!r} (known: {', '.join(ARDUCOPTER_MODES)})")
+        return ARDUCOPTER_MODES[name]
+    if name not in PX4_MODES:
+        raise ModeError(f"unknown PX4 mode {mode!r} (known: {', '.join(PX4_MODES)})")
+    main, sub = PX4_MODES[name]
+    return (main << 16) | (sub << 24)
+
+
+def mode_name(autopilot: AutopilotName, custom: int) -> str:
+    """The name of a HEARTBEAT ``custom_mode`` ("MODE(n)" when unknown)."""
+    if autopilot == "ardupilot":
+        for name, number in ARDUCOPTER_MODES.items():
+            if number == custom:
+                return name
+        return f"MODE({custom})"
+    main, sub = (custom >> 16) & 0xFF, (custom >> 24) & 0xFF
+    for name, (m, s) in PX4_MODES.items():
+        if m == main and (s == sub or (m != 4 and sub == 0)):
+            return name
+    return f"MODE({main},{sub})"
+
+
+def set_mode_params(autopilot: AutopilotName, mode: str) -> tuple[float, float, float]:
+    """(param1, param2, param3) of MAV_CMD_DO_SET_MODE for a named mode."""
+    number = custom_mode(autopilot, mode)
+    if autopilot == "ardupilot":
+        return (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(number), 0.0)
+    return (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float((number >> 16) & 0xFF), float((number >> 24) & 0xFF))
+
+
+def custom_mode_from_set_mode(autopilot: AutopilotName, param2: float, param3: float) -> int:
+    """The ``custom_mode`` a MAV_CMD_DO_SET_MODE (or SET_MODE) asks for."""
+    if autopilot == "ardupilot":
+        return int(param2)
+    return (int(param2) << 16) | (int(param3) << 24)
+
+
+# -- parameter encoding ------------------------------------------------------------------------
+def encode_param_value(autopilot: AutopilotName, value: float, param_type: int) -> float:
+    """The float put in PARAM_VALUE/PARAM_SET's ``param_value``: PX4 copies integer bits into the
+    float (byte-wise encoding); ArduPilot casts (C-style)."""
+    if autopilot == "px4" and param_type == MAV_PARAM_TYPE_INT32:
+        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+    return float(value)
+
+
+def decode_param_value(autopilot: AutopilotName, raw: float, param_type: int) -> float:
+    """The parameter's value from ``param_value`` (inverse of :func:`encode_param_value`)."""
+    if autopilot == "px4" and param_type == MAV_PARAM_TYPE_INT32:
+        return float(struct.unpack("<i", struct.pack("<f", raw))[0])
+    return float(raw)
+
+
+# -- profiles ----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ParamSpec:
+    """A parameter the backends read or the sim vehicle serves: its MAVLink type and the value it
+    has on a stock autopilot and on one configured for this project."""
+
+    name: str
+    param_type: int
+    stock: float
+    configured: float
+
+
+@dataclass(frozen=True)
+class AutopilotProfile:
+    """How one autopilot flies a body-rate + thrust stream.
+
+    control_modes: modes in which SET_ATTITUDE_TARGET is obeyed; control_mode: the one the backend
+    selects; hold_mode / land_mode: the failsafe actions; hover_param: the hover-thrust
+    calibration; timeout_param: setpoint-loss timeout [s]; stream_before_mode_s: how long the
+    stream must already run before the control mode is accepted.
+    """
+
+    name: AutopilotName
+    mav_autopilot: int
+    control_modes: tuple[str, ...]
+    control_mode: str
+    hold_mode: str
+    land_mode: str
+    hover_param: str
+    timeout_param: str
+    stream_before_mode_s: float
+    params: tuple[ParamSpec, ...]
+
+    def param(self, name: str) -> ParamSpec:
+        for spec in self.params:
+            if spec.name == name:
+                return spec
+        raise KeyError(name)
+
+    def boot_values(self, stock: bool) -> dict[str, float]:
+        """The values a freshly booted autopilot has: stock or configured."""
+        return {p.name: (p.stock if stock else p.configured) for p in self.params}
+
+    @property
+    def checked_params(self) -> tuple[str, ...]:
+        """The parameters :func:`check_params` needs."""
+        return tuple(p.name for p in self.params)
+
+
+_I8, _I32, _F = MAV_PARAM_TYPE_INT8, MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32
+
+ARDUPILOT = AutopilotProfile(
+    name="ardupilot",
+    mav_autopilot=MAV_AUTOPILOT_ARDUPILOTMEGA,
+    control_modes=("GUIDED", "GUIDED_NOGPS"),
+    control_mode="GUIDED_NOGPS",
+    hold_mode="LOITER",
+    land_mode="LAND",
+    hover_param="MOT_THST_HOVER",
+    timeout_param="GUID_TIMEOUT",
+    stream_before_mode_s=0.0,
+    params=(
+        ParamSpec("GUID_OPTIONS", _I32, 0, GUID_OPTIONS_THRUST_BIT),
+        ParamSpec("ATC_ANGLE_BOOST", _I8, 1, 0),
+        ParamSpec("GUID_TIMEOUT", _F, 3.0, 3.0),
+        ParamSpec("MOT_THST_HOVER", _F, 0.35, 0.35),
+        ParamSpec("MOT_HOVER_LEARN", _I8, 2, 2),
+        ParamSpec("MOT_SPOOL_TIME", _F, 0.5, 0.5),
+        ParamSpec("WPNAV_SPEED_UP", _F, 250.0, 250.0),
+        ParamSpec("WPNAV_SPEED_DN", _F, 150.0, 150.0),
+        ParamSpec("LAND_SPEED", _F, 50.0, 50.0),
+        ParamSpec("FS_GCS_ENABLE", _I8, 0, 5),
+        ParamSpec("FS_GCS_TIMEOUT", _F, 5.0, 5.0),
+        ParamSpec("SYSID_MYGCS", _I32, 255, 255),
+    ),
+)
+
+PX4 = AutopilotProfile(
+    name="px4",
+    mav_autopilot=MAV_AUTOPILOT_PX4,
+    control_modes=("OFFBOARD",),
+    control_mode="OFFBOARD",
+    hold_mode="AUTO_LOITER",
+    land_mode="AUTO_LAND",
+    hover_param="MPC_THR_HOVER",
+    timeout_param="COM_OF_LOSS_T",
+    stream_before_mode_s=1.0,
+    params=(
+        ParamSpec("COM_OF_LOSS_T", _F, 1.0, 1.0),
+        ParamSpec("COM_OBL_RC_ACT", _I32, 0, 4),
+        ParamSpec("COM_RCL_EXCEPT", _I32, 0, PX4_RCL_EXCEPT_OFFBOARD_BIT),
+        ParamSpec("MPC_THR_HOVER", _F, 0.5, 0.5),
+        ParamSpec("MPC_USE_HTE", _I32, 1, 1),
+        ParamSpec("MPC_LAND_SPEED", _F, 0.7, 0.7),
+    ),
+)
+
+PROFILES: dict[AutopilotName, AutopilotProfile] = {"ardupilot": ARDUPILOT, "px4": PX4}
+
+
+def profile(autopilot: str) -> AutopilotProfile:
+    """The profile of ``autopilot`` ("ardupilot" or "px4")."""
+    try:
+        return PROFILES[autopilot]  # type: ignore[index]
+    except KeyError:
+        raise ModeError(f"unknown autopilot {autopilot!r} (expected ardupilot or px4)") from None
+
+
+def autopilot_from_heartbeat(mav_autopilot: int) -> AutopilotName | None:
+    """The autopilot a HEARTBEAT's ``autopilot`` field names, None for others."""
+    if mav_autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
+        return "ardupilot"
+    if mav_autopilot == MAV_AUTOPILOT_PX4:
+        return "px4"
+    return None
+
+
+# -- pre-arm parameter checks ------------------------------------------------------------------
+MAX_SETPOINT_TIMEOUT_S = 3.0
+"""Longest setpoint-loss timeout accepted: a dead link must not keep a stale command longer."""
+
+
+@dataclass(frozen=True)
+class ParamFinding:
+    """One parameter check's result: ``fatal`` refuses arming; ``fix`` is what --configure sets
+    (None: nothing to set)."""
+
+    name: str
+    message: str
+    fatal: bool
+    fix: float | None = None
+
+
+def check_params(autopilot: AutopilotName, values: Mapping[str, float], gcs_system_id: int) -> list[ParamFinding]:
+    """The findings for the parameters read from the autopilot (empty: all good).
+
+    ``gcs_system_id`` is the backend's MAVLink system id (its heartbeats keep ArduPilot's GCS
+    failsafe quiet only when it equals SYSID_MYGCS).
+    """
+    prof = profile(autopilot)
+    missing = [name for name in prof.checked_params if name not in values or not math.isfinite(values[name])]
+    findings = [ParamFinding(name, f"{name}: could not be read from the autopilot", True) for name in missing]
+    have = {k: v for k, v in values.items() if k not in missing}
+    if autopilot == "ardupilot":
+        findings += _check_ardupilot(have, gcs_system_id)
+    else:
+        findings += _check_px4(have)
+    return findings
+
+
+def _check_ardupilot(v: Mapping[str, float], gcs_system_id: int) -> list[ParamFinding]:
+    out: list[ParamFinding] = []
+    if "GUID_OPTIONS" in v:
+        opts = int(v["GUID_OPTIONS"])
+        if not opts & GUID_OPTIONS_THRUST_BIT:
+            out.append(ParamFinding(
+                "GUID_OPTIONS",
+                f"GUID_OPTIONS = {opts}: bit 3 (value 8) is not set, so ArduPilot reads the thrust as a "
+                f"climb rate; set GUID_OPTIONS = {opts | GUID_OPTIONS_THRUST_BIT}",
+                True, float(opts | GUID_OPTIONS_THRUST_BIT)))  # fmt: skip
+    if "ATC_ANGLE_BOOST" in v and int(v["ATC_ANGLE_BOOST"]) != 0:
+        out.append(ParamFinding(
+            "ATC_ANGLE_BOOST",
+            f"ATC_ANGLE_BOOST = {int(v['ATC_ANGLE_BOOST'])}: ArduPilot would scale the thrust by 1/cos(tilt); "
+            "set ATC_ANGLE_BOOST = 0",
+            True, 0.0))  # fmt: skip
+    if "GUID_TIMEOUT" in v and not 0.0 < v["GUID_TIMEOUT"] <= MAX_SETPOINT_TIMEOUT_S:
+        out.append(ParamFinding(
+            "GUID_TIMEOUT",
+            f"GUID_TIMEOUT = {v['GUID_TIMEOUT']:g} s: a lost stream must stop being obeyed within "
+            f"{MAX_SETPOINT_TIMEOUT_S:g} s; set GUID_TIMEOUT = 1",
+            True, 1.0))  # fmt: skip
+    if "MOT_THST_HOVER" in v and not 0.125 <= v["MOT_THST_HOVER"] <= 0.6875:
+        out.append(ParamFinding(
+            "MOT_THST_HOVER",
+            f"MOT_THST_HOVER = {v['MOT_THST_HOVER']:g} is outside ArduPilot's range 0.125..0.6875: "
+            "calibrate the hover thrust",
+            True))  # fmt: skip
+    if "FS_GCS_ENABLE" in v and int(v["FS_GCS_ENABLE"]) == 0:
+        out.append(ParamFinding(
+            "FS_GCS_ENABLE",
+            "FS_GCS_ENABLE = 0: a dead link only levels and holds altitude; set FS_GCS_ENABLE = 5 (land)",
+            False, 5.0))  # fmt: skip
+    if "SYSID_MYGCS" in v and int(v["SYSID_MYGCS"]) != gcs_system_id:
+        out.append(ParamFinding(
+            "SYSID_MYGCS",
+            f"SYSID_MYGCS = {int(v['SYSID_MYGCS'])} but this ground station is system {gcs_system_id}: "
+            "its heartbeats do not count for the GCS failsafe",
+            False, float(gcs_system_id)))  # fmt: skip
+    return out
+
+
+def _check_px4(v: Mapping[str, float]) -> list[ParamFinding]:
+    out: list[ParamFinding] = []
+    if "COM_OF_LOSS_T" in v and not 0.0 < v["COM_OF_LOSS_T"] <= MAX_SETPOINT_TIMEOUT_S:
+        out.append(ParamFinding(
+            "COM_OF_LOSS_T",
+            f"COM_OF_LOSS_T = {v['COM_OF_LOSS_T']:g} s: a lost stream must end OFFBOARD within "
+            f"{MAX_SETPOINT_TIMEOUT_S:g} s; set COM_OF_LOSS_T = 1",
+            True, 1.0))  # fmt: skip
+    if "COM_OBL_RC_ACT" in v:
+        act = int(v["COM_OBL_RC_ACT"])
+        action = PX4_OFFBOARD_LOSS_ACTIONS.get(act, f"unknown ({act})")
+        if act not in (0, 1, 3, 4, 5):
+            out.append(ParamFinding(
+                "COM_OBL_RC_ACT",
+                f"COM_OBL_RC_ACT = {act}: offboard loss would switch to {action}; set 4 (land) or 5 (hold)",
+                True, 4.0))  # fmt: skip
+    if "MPC_THR_HOVER" in v and not 0.1 <= v["MPC_THR_HOVER"] <= 0.8:
+        out.append(ParamFinding(
+            "MPC_THR_HOVER",
+            f"MPC_THR_HOVER = {v['MPC_THR_HOVER']:g} is outside PX4's range 0.1..0.8: calibrate the hover thrust",
+            True))  # fmt: skip
+    if "COM_RCL_EXCEPT" in v and not int(v["COM_RCL_EXCEPT"]) & PX4_RCL_EXCEPT_OFFBOARD_BIT:
+        rcl = int(v["COM_RCL_EXCEPT"])
+        out.append(ParamFinding(
+            "COM_RCL_EXCEPT",
+            f"COM_RCL_EXCEPT = {rcl}: RC loss ends OFFBOARD; without RC set COM_RCL_EXCEPT = "
+            f"{rcl | PX4_RCL_EXCEPT_OFFBOARD_BIT}",
+            False, float(rcl | PX4_RCL_EXCEPT_OFFBOARD_BIT)))  # fmt: skip
+    return out
+
+
+def ardupilot_climb_rate_m_s(thrust: float, speed_up_cm_s: float, speed_down_cm_s: float) -> float:
+    """The climb rate [m/s, up] ArduPilot demands from SET_ATTITUDE_TARGET's thrust when GUID_OPTIONS
+    bit 3 is clear: 0.5 holds, 1 climbs at WPNAV_SPEED_UP, 0 descends at WPNAV_SPEED_DN."""
+    t = min(1.0, max(0.0, thrust))
+    if t >= 0.5:
+        return (t - 0.5) * 2.0 * speed_up_cm_s / 100.0
+    return -(0.5 - t) * 2.0 * speed_down_cm_s / 100.0
