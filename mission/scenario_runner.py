@@ -13,18 +13,14 @@ from controller.decoupled import ControlOutput, DecoupledController
 from controller.heading import attitude_from
 from controller.types import Command, RefSample, VehicleState
 from controller.vec3 import dot, norm, sub
+from mission.control_loop import LoopTiming, TickRecorder, control_tick
 from mission.metrics import settling_time
 from mission.scenario import Scenario, initial_link_velocity
 from vehicles.simulator import PlantParams, SimulatedVehicle
 
 
-class TickRecorder(Protocol):
-    """Receives every controller evaluation the runner applies (a log writer, for instance)."""
-
-    def on_tick(
-        self, t: float, tick: str, state: VehicleState, ref: RefSample, out: ControlOutput,
-        dist_est: float, controller_load_mass: float,
-    ) -> None: ...
+class ScenarioRecorder(TickRecorder, Protocol):
+    """A tick recorder that also hears of load-mass switches."""
 
     def on_mass_switch(self, t: float, old: float, new: float, controller_load_mass: float) -> None: ...
 
@@ -66,7 +62,7 @@ def initial_state(sc: Scenario) -> VehicleState:
     )
 
 
-def run_scenario(sc: Scenario, recorder: TickRecorder | None = None) -> ScenarioResult:
+def run_scenario(sc: Scenario, recorder: ScenarioRecorder | None = None) -> ScenarioResult:
     """Simulate ``sc`` and return its spec-§13 summary and a trace."""
     ctrl = DecoupledController(sc.vehicle, sc.gains)
     plant = PlantParams(sc.vehicle, sc.disturbance)
@@ -124,40 +120,21 @@ def run_scenario(sc: Scenario, recorder: TickRecorder | None = None) -> Scenario
             if k < n:
                 dist_est = sim.advance_closed_loop(out_step, feedback, dist_est)
     else:
-        period = 1.0 / sc.control_rate
+        timing = LoopTiming(sc.control_rate, sc.torque_rate)
         n = round(sc.duration * sc.control_rate)
-        sub_ticks = 1 if sc.torque_rate is None else round(sc.torque_rate / sc.control_rate)
-        sub_period = period / sub_ticks
         for k in range(n + 1):
-            t = k * period
-            apply_events(t, 1e-9)
-            state = sim.state()
-            rs = ref.sample(t)
-            out = ctrl.evaluate(state, rs, dist_est)
-            record(t, state, rs, out, dist_est)
-            if recorder is not None:
-                recorder.on_tick(t, "control", state, rs, out, dist_est, ctrl.vehicle.load_mass)
+            apply_events(k * timing.period, 1e-9)
             if k == n:
-                break
-            held = out.command
-            sim.apply(held)
-            tick_est = dist_est
-            if sc.estimator:
-                dist_est = dist_est + period * out.dist_est_rate
-            sim.advance(sub_period)
-            for j in range(1, sub_ticks):
-                ts = t + j * sub_period
-                st = sim.state()
-                rj = ref.sample(ts)
-                oj = ctrl.evaluate(st, rj, tick_est)
-                cmd = Command(held.thrust, held.quad_rate, oj.command.link_torque)
-                sim.apply(cmd)
+                state = sim.state()
+                rs = ref.sample(sim.time)
+                out = ctrl.evaluate(state, rs, dist_est)
+                record(sim.time, state, rs, out, dist_est)
                 if recorder is not None:
-                    recorder.on_tick(
-                        ts, "torque", st, rj, ControlOutput(cmd, oj.dist_est_rate, oj.internals),
-                        tick_est, ctrl.vehicle.load_mass,
-                    )
-                sim.advance(sub_period)
+                    recorder.on_tick(sim.time, "control", state, rs, out, dist_est, ctrl.vehicle.load_mass)
+                break
+            tick = control_tick(sim, ctrl, ref, dist_est, timing, sc.estimator, recorder)
+            record(tick.t, tick.state, tick.ref, tick.out, dist_est)
+            dist_est = tick.next_dist_est
     summary = summarize(trace, b, sim)
     return ScenarioResult(summary, trace)
 

@@ -12,8 +12,11 @@ class Vehicle(Protocol):
 
     ``state()`` returns the latest state in the controller's world frame (z up);
     ``apply(command)`` sets the command held until the next one (thrust N, world-frame rate
-    rad/s, joint torque N m); ``grasp()``/``release()`` operate the gripper and return whether the
-    vehicle reports success; ``close()`` releases the backend's resources.
+    rad/s, joint torque N m); ``advance(dt)`` lets ``dt`` seconds of the vehicle's clock pass
+    holding the command (the simulator integrates, a real vehicle waits);
+    ``grasp()``/``release()`` operate the gripper and return whether the vehicle reports
+    success; ``land()`` touches down and stops the motors once the vehicle is just above a
+    surface, returning whether it is down; ``close()`` releases the backend's resources.
     """
 
     @property
@@ -25,8 +28,12 @@ class Vehicle(Protocol):
 
     def apply(self, command: Command) -> None: ...
 
+    def advance(self, duration: float) -> None: ...
+
     def grasp(self) -> bool: ...
 
     def release(self) -> bool: ...
+
+    def land(self) -> bool: ...
 
     def close(self) -> None: ...

@@ -130,3 +130,63 @@ def project_to_constraints(s: list[float], quad_mass: float, load_mass: float, l
         s[9 + i] = vcm[i] + fl * rel[i]
     rot = orthonormalized(((s[12], s[13], s[14]), (s[15], s[16], s[17]), (s[18], s[19], s[20])))
     s[12:21] = [*rot[0], *rot[1], *rot[2]]
+
+
+def locked_rhs(
+    s: Sequence[float],
+    total_thrust: float,
+    quad_rate: Vec3,
+    total_mass: float,
+    gravity: float,
+    external_force: Vec3 | None = None,
+) -> list[float]:
+    """Locked joint: quadrotor, link and load as one rigid body on (p_cm, v_cm, R) (15 floats).
+
+    The centre of mass obeys ``v_cm' = ((U + b) r + F)/(M + m) - g e3``; ``R' = S(varpi) R``.
+    The quadrotor sits ``L m/(M+m)`` above the centre of mass along r, the load ``L M/(M+m)``
+    below it."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = s[6:15]
+    a = total_thrust / total_mass
+    ax, ay, az = a * r02, a * r12, a * r22 - gravity
+    if external_force is not None:
+        ax += external_force[0] / total_mass
+        ay += external_force[1] / total_mass
+        az += external_force[2] / total_mass
+    wx, wy, wz = quad_rate
+    return [
+        s[3], s[4], s[5], ax, ay, az,
+        wy * r20 - wz * r10, wy * r21 - wz * r11, wy * r22 - wz * r12,
+        wz * r00 - wx * r20, wz * r01 - wx * r21, wz * r02 - wx * r22,
+        wx * r10 - wy * r00, wx * r11 - wy * r01, wx * r12 - wy * r02,
+    ]
+
+
+def full_to_locked(s: Sequence[float], quad_mass: float, load_mass: float) -> list[float]:
+    """(p_cm, v_cm, R) of a 21-float state."""
+    tot = quad_mass + load_mass
+    fq, fl = quad_mass / tot, load_mass / tot
+    return [
+        *(fq * s[6 + i] + fl * s[i] for i in range(3)),
+        *(fq * s[9 + i] + fl * s[3 + i] for i in range(3)),
+        *s[12:21],
+    ]
+
+
+def locked_to_full(
+    s: Sequence[float], quad_rate: Vec3, quad_mass: float, load_mass: float, link_length: float
+) -> list[float]:
+    """The 21-float state of a rigid body (p_cm, v_cm, R) turning at ``quad_rate``: the link along
+    r = R e3, the load below the quadrotor."""
+    tot = quad_mass + load_mass
+    cq, cl = link_length * load_mass / tot, link_length * quad_mass / tot
+    rot = orthonormalized(((s[6], s[7], s[8]), (s[9], s[10], s[11]), (s[12], s[13], s[14])))
+    r = (rot[0][2], rot[1][2], rot[2][2])
+    w = quad_rate
+    rd = (w[1] * r[2] - w[2] * r[1], w[2] * r[0] - w[0] * r[2], w[0] * r[1] - w[1] * r[0])
+    return [
+        *(s[i] - cl * r[i] for i in range(3)),
+        *(s[3 + i] - cl * rd[i] for i in range(3)),
+        *(s[i] + cq * r[i] for i in range(3)),
+        *(s[3 + i] + cq * rd[i] for i in range(3)),
+        *rot[0], *rot[1], *rot[2],
+    ]

@@ -8,8 +8,14 @@ Two ways to run it:
   Runge-Kutta stage and an auxiliary state (the estimate b_hat) is integrated along — the
   continuous-time closed loop of the paper.
 
+Joint ``"actuated"`` is the paper's model (the link swings on the joint, driven by the torque);
+``"locked"`` makes quadrotor, link and load one rigid body with the link along the thrust axis
+(the paper's experiments): the torque is ignored.
+
 After every step the state is re-projected onto the constraint set; the drift that projection
 corrects is recorded first (``max_constraint_drift``, ``max_velocity_constraint_drift``).
+With a :class:`vehicles.sim_world.SimWorld` it also has a launch stand and ground to rest on, and
+a gripper that grasps the objects it can reach.
 """
 
 from __future__ import annotations
@@ -23,11 +29,22 @@ from controller.types import Command, VehicleState
 from controller.vec3 import ZERO, Vec3
 from vehicles.plant import (
     constraint_drift,
+    full_to_locked,
     list_to_state,
+    locked_rhs,
+    locked_to_full,
     plant_rhs,
     project_to_constraints,
     rk4_step,
     state_to_list,
+)
+from vehicles.sim_world import (
+    LANDING_HEIGHT,
+    LANDING_SPEED,
+    STAND_RADIUS,
+    ObjectStates,
+    SimWorld,
+    surface_height,
 )
 
 Feedback = Callable[[float, VehicleState, float], tuple[Command, float]]
@@ -35,6 +52,8 @@ Feedback = Callable[[float, VehicleState, float], tuple[Command, float]]
 
 ExternalForce = Callable[[float, VehicleState], Vec3]
 """``force(t, state) -> F`` [N] on the quadrotor, world frame; held over each physics step."""
+
+JOINTS = ("actuated", "locked")
 
 
 class SimulationDivergedError(RuntimeError):
@@ -72,12 +91,19 @@ class PlantParams:
 def rest_state(quad_pos: Vec3, link_dir: Vec3, link_length: float) -> VehicleState:
     """The vehicle at rest at ``quad_pos`` with identity attitude and the load at
     ``quad_pos - L link_dir``."""
-    p = tuple(quad_pos[i] - link_length * link_dir[i] for i in range(3))
-    return VehicleState(quad_pos, ZERO, (p[0], p[1], p[2]), ZERO, ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)))
+    p = (quad_pos[0] - link_length * link_dir[0], quad_pos[1] - link_length * link_dir[1],
+         quad_pos[2] - link_length * link_dir[2])
+    return VehicleState(quad_pos, ZERO, p, ZERO, ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)))
 
 
 class SimulatedVehicle:
-    """The simulator as a :class:`vehicles.base.Vehicle`."""
+    """The simulator as a :class:`vehicles.base.Vehicle`.
+
+    plant: the true parameters; initial: the initial state; physics_step [s]; external_force:
+    e.g. turbulence; joint: ``"actuated"`` or ``"locked"``; world: stand, objects and gripper
+    (None: free flight, no gripper); resting: start at rest on a surface (thrust must exceed the
+    weight to lift off).
+    """
 
     def __init__(
         self,
@@ -86,8 +112,14 @@ class SimulatedVehicle:
         physics_step: float = 0.001,
         external_force: ExternalForce | None = None,
         start_time: float = 0.0,
+        joint: str = "actuated",
+        world: SimWorld | None = None,
+        resting: bool = False,
     ) -> None:
         self.physics_step = require_positive("physics_step", physics_step)
+        if joint not in JOINTS:
+            raise ParameterError("joint", f"expected one of {', '.join(JOINTS)}, got {joint!r}")
+        self.joint = joint
         self._plant = plant
         self._s = state_to_list(initial)
         length = plant.vehicle.link_length
@@ -100,6 +132,9 @@ class SimulatedVehicle:
         self._t = float(start_time)
         self._cmd = Command(0.0, ZERO, ZERO)
         self._force = external_force
+        self.world = world if world is not None else SimWorld()
+        self._objects = ObjectStates({o.name: o.position for o in self.world.objects})
+        self.resting = resting
         self.max_constraint_drift = 0.0
         self.max_velocity_constraint_drift = 0.0
 
@@ -125,11 +160,68 @@ class SimulatedVehicle:
             raise ValueError(f"command: not finite: {command}")
         self._cmd = command
 
+    @property
+    def held_object(self) -> str | None:
+        """The name of the object in the gripper, or None (the gripper's reported state)."""
+        return self._objects.held
+
+    def object_position(self, name: str) -> Vec3:
+        """Where object ``name`` is now (at the link tip while held) [m]."""
+        if self._objects.held == name:
+            return (self._s[0], self._s[1], self._s[2])
+        return self._objects.positions[name]
+
     def grasp(self) -> bool:
-        return False
+        """Close the gripper: capture the nearest free object whose grasp point is within the
+        capture radius of the link tip; the tip mass becomes gripper + object. True when holding."""
+        if self._objects.held is not None:
+            return True
+        tip = (self._s[0], self._s[1], self._s[2])
+        best, best_d = None, self.world.capture_radius
+        for obj in self.world.objects:
+            pos = self._objects.positions[obj.name]
+            d = math.dist(pos, tip)
+            if d <= best_d:
+                best, best_d = obj, d
+        if best is None:
+            return False
+        self._objects.held = best.name
+        self.set_load_mass(self.world.gripper_mass + best.mass)
+        return True
 
     def release(self) -> bool:
-        return False
+        """Open the gripper: the held object comes to rest on the surface under the link tip."""
+        name = self._objects.held
+        if name is None:
+            return False
+        x, y = self._s[0], self._s[1]
+        self._objects.positions[name] = (x, y, surface_height(self.world, x, y))
+        self._objects.held = None
+        self.set_load_mass(self.world.gripper_mass)
+        return True
+
+    def land(self) -> bool:
+        """Touch down and stop: accepted when slow and the quadrotor is on the launch stand or the
+        link tip is just above the surface under it. True when landed."""
+        if self.resting:
+            return True
+        s = self._s
+        speed = math.sqrt(s[9] ** 2 + s[10] ** 2 + s[11] ** 2)
+        if speed > LANDING_SPEED:
+            return False
+        stand = self.world.stand
+        on_stand = (
+            stand is not None
+            and (s[6] - stand[0]) ** 2 + (s[7] - stand[1]) ** 2 <= STAND_RADIUS**2
+            and abs(s[8] - stand[2]) <= LANDING_HEIGHT
+        )
+        tip_down = s[2] - surface_height(self.world, s[0], s[1]) <= LANDING_HEIGHT
+        if not (on_stand or tip_down):
+            return False
+        for i in (3, 4, 5, 9, 10, 11):
+            s[i] = 0.0
+        self.resting = True
+        return True
 
     def close(self) -> None:
         pass
@@ -159,31 +251,53 @@ class SimulatedVehicle:
             self._t = t
             raise SimulationDivergedError(t, "the link collapsed (zero length) or a value overflowed") from None
 
+    def _lifts_off(self, total_thrust: float) -> bool:
+        veh = self._plant.vehicle
+        r_z = self._s[20]
+        return total_thrust * r_z > veh.total_mass * veh.gravity
+
     def advance(self, duration: float) -> None:
         """Integrate the plant for ``duration`` [s] (a whole number of physics steps) holding the
         current command."""
         n = steps_in(duration, self.physics_step, "duration")
         veh = self._plant.vehicle
-        big, small, g = veh.quad_mass, veh.load_mass, veh.gravity
+        big, small, g, L = veh.quad_mass, veh.load_mass, veh.gravity, veh.link_length
         cmd = self._cmd
         total = cmd.thrust + self._plant.thrust_disturbance
         rate, torque = cmd.quad_rate, cmd.link_torque
         h = self.physics_step
         start = self._t
+        locked = self.joint == "locked"
         for k in range(n):
             t = start + k * h
+            if self.resting:
+                if not self._lifts_off(total):
+                    self._t = start + (k + 1) * h
+                    continue
+                self.resting = False
             force = self._force(t, list_to_state(self._s)) if self._force is not None else None
+            if locked:
 
-            def f(_t: float, s: list[float], force: Vec3 | None = force) -> list[float]:
-                return plant_rhs(s, total, rate, torque, big, small, g, force)
+                def fl(_t: float, s: list[float], force: Vec3 | None = force) -> list[float]:
+                    return locked_rhs(s, total, rate, big + small, g, force)
 
-            self._s = self._rk4(f, t, self._s, h)
+                body = self._rk4(fl, t, full_to_locked(self._s, big, small), h)
+                self._s = locked_to_full(body, rate, big, small, L)
+            else:
+
+                def f(_t: float, s: list[float], force: Vec3 | None = force) -> list[float]:
+                    return plant_rhs(s, total, rate, torque, big, small, g, force)
+
+                self._s = self._rk4(f, t, self._s, h)
             self._t = start + (k + 1) * h
             self._finish_step()
 
     def advance_closed_loop(self, duration: float, feedback: Feedback, aux: float) -> float:
         """Integrate the plant with ``feedback`` evaluated at every Runge-Kutta stage and the
-        auxiliary scalar ``aux`` integrated along (``aux' = aux_rate``); returns the new ``aux``."""
+        auxiliary scalar ``aux`` integrated along (``aux' = aux_rate``); returns the new ``aux``.
+        Actuated joint, free flight only."""
+        if self.joint != "actuated" or self.resting:
+            raise ValueError("joint: the continuous closed loop needs an actuated joint in free flight")
         n = steps_in(duration, self.physics_step, "duration")
         veh = self._plant.vehicle
         big, small, g = veh.quad_mass, veh.load_mass, veh.gravity

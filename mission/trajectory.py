@@ -1,0 +1,184 @@
+"""Smooth references for the mission: rest-to-rest segments, link-direction blends and the time
+warp behind the tolerance gate.
+
+Every segment is C^3 (position, velocity, acceleration and jerk continuous): the controller feeds
+forward p*_cm'' and p*_cm''' (spec §6, §12). A rest-to-rest segment uses the septic
+``s(u) = 35u^4 - 84u^5 + 70u^6 - 20u^7``, whose first three derivatives vanish at both ends, so
+consecutive segments join with all derivatives up to order 3 equal (to zero).
+
+The gate pauses a descent by slowing its *progress* ``sigma(t)`` rather than freezing the time:
+``sigma' = lam`` and ``lam`` follows a target (1 run, 0 stop) through a critically damped
+third-order filter, so ``sigma`` is C^3 and so is ``path(sigma(t))``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import expm
+
+from controller.references import Derivs
+from controller.vec3 import ZERO, Vec3, add, axpy, cross, dot, norm, scale, sub
+
+# Peak speed of the septic profile relative to the mean speed (s'(1/2) = 35/16).
+SEPTIC_PEAK_SPEED = 35.0 / 16.0
+# Peak acceleration of the septic profile, max |s''(u)| (at u = 0.5 -+ 0.2764).
+SEPTIC_PEAK_ACC = 7.5132
+# Default acceleration limit of segments [m/s^2]: well inside the bounded law's 0.95 m/s^2 per axis.
+DEFAULT_MAX_ACC = 0.4
+
+
+def septic(u: float) -> tuple[float, float, float, float]:
+    """s(u) and its first three derivatives, clamped to rest outside [0, 1]."""
+    if u <= 0.0:
+        return (0.0, 0.0, 0.0, 0.0)
+    if u >= 1.0:
+        return (1.0, 0.0, 0.0, 0.0)
+    u2 = u * u
+    u3 = u2 * u
+    u4 = u3 * u
+    s = u4 * (35.0 - 84.0 * u + 70.0 * u2 - 20.0 * u3)
+    s1 = u3 * (140.0 - 420.0 * u + 420.0 * u2 - 140.0 * u3)
+    s2 = u2 * (420.0 - 1680.0 * u + 2100.0 * u2 - 840.0 * u3)
+    s3 = u * (840.0 - 5040.0 * u + 8400.0 * u2 - 4200.0 * u3)
+    return (s, s1, s2, s3)
+
+
+def segment_duration(distance: float, max_speed: float, max_acc: float = DEFAULT_MAX_ACC) -> float:
+    """The shortest septic segment over ``distance`` [m] whose peak speed and acceleration stay
+    within ``max_speed`` [m/s] and ``max_acc`` [m/s^2]."""
+    if distance <= 0.0:
+        return 0.0
+    return max(SEPTIC_PEAK_SPEED * distance / max_speed, math.sqrt(SEPTIC_PEAK_ACC * distance / max_acc))
+
+
+@dataclass(frozen=True)
+class Segment:
+    """Rest-to-rest straight line from ``start`` to ``end`` over ``duration`` [s] (a hold when
+    ``duration`` is 0 or the points coincide)."""
+
+    start: Vec3
+    end: Vec3
+    duration: float
+
+    def derivatives(self, u: float) -> Derivs:
+        if self.duration <= 0.0:
+            return (self.end, ZERO, ZERO, ZERO)
+        T = self.duration
+        s, s1, s2, s3 = septic(u / T)
+        d = sub(self.end, self.start)
+        return (axpy(s, d, self.start), scale(s1 / T, d), scale(s2 / (T * T), d), scale(s3 / (T * T * T), d))
+
+
+@dataclass(frozen=True)
+class DirectionBlend:
+    """Rotation of a unit direction from ``start`` to ``end`` about their common normal, with the
+    angle shaped by the septic over ``duration`` [s]; C^3, unit at every instant."""
+
+    start: Vec3
+    end: Vec3
+    duration: float
+
+    def derivatives(self, u: float) -> Derivs:
+        a, b = self.start, self.end
+        c = max(-1.0, min(1.0, dot(a, b)))
+        total = math.acos(c)
+        if total < 1e-12 or self.duration <= 0.0:
+            return (b if self.duration <= 0.0 or u >= self.duration else a, ZERO, ZERO, ZERO)
+        axis = cross(a, b)
+        if norm(axis) < 1e-9:  # opposite directions: any perpendicular axis
+            axis = cross(a, (1.0, 0.0, 0.0)) if abs(a[0]) < 0.9 else cross(a, (0.0, 1.0, 0.0))
+        axis = scale(1.0 / norm(axis), axis)
+        q = cross(axis, a)
+        T = self.duration
+        s, s1, s2, s3 = septic(u / T)
+        th, th1, th2, th3 = total * s, total * s1 / T, total * s2 / (T * T), total * s3 / (T * T * T)
+        ct, st = math.cos(th), math.sin(th)
+        n = add(scale(ct, a), scale(st, q))
+        m = add(scale(-st, a), scale(ct, q))
+        return (
+            n,
+            scale(th1, m),
+            sub(scale(th2, m), scale(th1 * th1, n)),
+            sub(scale(th3 - th1**3, m), scale(3.0 * th1 * th2, n)),
+        )
+
+
+# -- the time warp ---------------------------------------------------------------------------
+
+WARP_BANDWIDTH = 6.0
+"""Pole [rad/s] of the critically damped filter that slows and restarts a phase's progress:
+from full speed a descent stops within about 3/omega = 0.5 s."""
+
+
+def _warp_matrix(omega: float) -> np.ndarray:
+    """Augmented LTI matrix of X = (sigma, lam, lam', lam'', target): sigma' = lam,
+    lam''' = omega^3 (target - lam) - 3 omega^2 lam' - 3 omega lam''."""
+    w = omega
+    a = np.zeros((5, 5))
+    a[0, 1] = 1.0
+    a[1, 2] = 1.0
+    a[2, 3] = 1.0
+    a[3, 1] = -(w**3)
+    a[3, 2] = -3.0 * w * w
+    a[3, 3] = -3.0 * w
+    a[3, 4] = w**3
+    return a
+
+
+@dataclass
+class TimeWarp:
+    """The progress ``sigma(t)`` of a phase [s of nominal time] with ``sigma' = lam``; ``lam``
+    tracks ``target`` (1 run, 0 stop) through a critically damped third-order filter.
+
+    ``sample(t)`` returns (sigma, sigma', sigma'', sigma''') at any ``t >= t0``, exactly (matrix
+    exponential of the linear filter); ``set_target(t, target)`` changes the target from ``t``."""
+
+    t0: float
+    omega: float = WARP_BANDWIDTH
+    state: tuple[float, float, float, float] = (0.0, 1.0, 0.0, 0.0)
+    target: float = 1.0
+    _cache: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
+
+    def _propagate(self, dt: float) -> tuple[float, float, float, float]:
+        if dt <= 0.0:
+            return self.state
+        if self.state[1:] == (self.target, 0.0, 0.0):  # steady: closed form, no rounding drift
+            return (self.state[0] + self.target * dt, self.target, 0.0, 0.0)
+        key = round(dt * 1e9)
+        m = self._cache.get(key)
+        if m is None:
+            m = expm(_warp_matrix(self.omega) * (key * 1e-9))
+            if len(self._cache) < 64:
+                self._cache[key] = m
+        x = m @ np.array([*self.state, self.target])
+        return (float(x[0]), float(x[1]), float(x[2]), float(x[3]))
+
+    def sample(self, t: float) -> tuple[float, float, float, float]:
+        return self._propagate(t - self.t0)
+
+    def set_target(self, t: float, target: float) -> None:
+        """Commit the state at ``t`` and change the target from then on."""
+        self.state = self._propagate(t - self.t0)
+        self.t0 = t
+        self.target = target
+
+    @property
+    def stopped(self) -> bool:
+        """True when progress has (numerically) stopped."""
+        return self.target == 0.0 and all(abs(v) < 1e-6 for v in self.state[1:])
+
+
+def warp_derivs(path: Derivs, warp: tuple[float, float, float, float]) -> Derivs:
+    """Chain rule for ``path(sigma(t))``: given the path's derivatives in sigma at sigma(t) and
+    (sigma, sigma', sigma'', sigma'''), the derivatives in t up to order 3."""
+    _, w1, w2, w3 = warp
+    p0, p1, p2, p3 = path
+    return (
+        p0,
+        scale(w1, p1),
+        add(scale(w1 * w1, p2), scale(w2, p1)),
+        add(add(scale(w1**3, p3), scale(3.0 * w1 * w2, p2)), scale(w3, p1)),
+    )

@@ -1,0 +1,56 @@
+"""Ground-effect turbulence: a seeded random gust force on the quadrotor near the ground.
+
+Each axis is a first-order Gauss-Markov process of unit variance with correlation time
+``correlation_time``, scaled by ``force_std (1 - h/height)`` for a quadrotor ``h`` above the
+surface under it (0 above ``height``): the propellers' airflow disturbs the vehicle close to the
+picking and dropping places (the paper's Sec. VI-B). Deterministic for a given seed and call
+sequence (one call per physics step).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from controller.types import VehicleState
+from controller.vec3 import Vec3
+from vehicles.sim_world import SimWorld, surface_height
+
+_BLOCK = 4096
+
+
+class GroundTurbulence:
+    """Callable ``force(t, state) -> Vec3`` [N], for :class:`vehicles.simulator.SimulatedVehicle`."""
+
+    def __init__(
+        self, height: float, force_std: float, correlation_time: float, physics_step: float, seed: int,
+        world: SimWorld | None = None,
+    ) -> None:
+        self.height = height
+        self.force_std = force_std
+        self._decay = math.exp(-physics_step / correlation_time)
+        self._drive = math.sqrt(1.0 - self._decay * self._decay)
+        self._rng = np.random.default_rng(seed)
+        self._noise: list[float] = []
+        self._i = 0
+        self._x = [0.0, 0.0, 0.0]
+        self._world = world if world is not None else SimWorld()
+
+    def _normal(self) -> float:
+        if self._i >= len(self._noise):
+            self._noise = self._rng.standard_normal(_BLOCK).tolist()
+            self._i = 0
+        v = self._noise[self._i]
+        self._i += 1
+        return v
+
+    def __call__(self, t: float, state: VehicleState) -> Vec3:
+        a, d = self._decay, self._drive
+        x = self._x
+        for i in range(3):
+            x[i] = a * x[i] + d * self._normal()
+        P = state.quad_pos
+        h = P[2] - surface_height(self._world, P[0], P[1])
+        scale = self.force_std * max(0.0, 1.0 - h / self.height)
+        return (scale * x[0], scale * x[1], scale * x[2])
