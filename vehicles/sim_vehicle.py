@@ -1,0 +1,614 @@
+"""The MAVLink simulated vehicle: the built-in simulator served as an ArduPilot Copter or PX4
+vehicle over a MAVLink 2 connection (loopback in tests), paced in real time or at a fixed
+multiple of it.
+
+It emulates what the backends rely on (see ``vehicles/sim_autopilot.py`` for the flight logic):
+HEARTBEAT with the autopilot/type/mode fields, PARAM_REQUEST_READ / PARAM_REQUEST_LIST /
+PARAM_SET -> PARAM_VALUE (PX4 integers byte-wise encoded), COMMAND_LONG / COMMAND_INT (arm/disarm,
+DO_SET_MODE, NAV_LAND, DO_GRIPPER, SET_MESSAGE_INTERVAL, REQUEST_MESSAGE) with COMMAND_ACK,
+SET_MODE, SET_ATTITUDE_TARGET, and telemetry at the requested intervals: LOCAL_POSITION_NED,
+ATTITUDE_QUATERNION, ATTITUDE, SYS_STATUS, BATTERY_STATUS, EXTENDED_SYS_STATE, the link direction
+(DEBUG_VECT "LINK_N": unit vector load -> quadrotor, NED; "LINK_W": its angular velocity, NED)
+and the gripper state (NAMED_VALUE_INT "GRIPPER": 0 open, 1 closing, 2 closed empty, 3 holding).
+
+The plant is any object with the simulator's interface (``time``, ``state()``, ``apply()``,
+``advance(dt)``, ``set_load_mass()``, ``plant``) made by a factory from a rest state, so the
+locked-joint simulator plugs in; the default is :class:`vehicles.simulator.SimulatedVehicle`.
+While on the ground the plant is not integrated; it lifts off when the thrust exceeds the weight
+and is put back at rest when the load touches the ground.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from controller.params import VehicleParams
+from controller.types import Command, VehicleState
+from controller.vec3 import ZERO, Vec3, norm, sub
+from vehicles import autopilot as ap
+from vehicles.mavlink_frames import (
+    attitude_enu_flu_to_ned_frd,
+    enu_to_ned,
+    quaternion_ned_frd_from_attitude,
+    world_rate_to_body_frd,
+)
+from vehicles.mavlink_link import MavlinkLink, mavlink
+from vehicles.sim_autopilot import (
+    ACCEPTED,
+    FORCE_ARM_MAGIC,
+    UNSUPPORTED,
+    AutopilotEmulator,
+    SimEvent,
+    parse_setpoint,
+)
+from vehicles.simulator import PlantParams, SimulatedVehicle, rest_state
+
+
+class Plant(Protocol):
+    """What the sim vehicle needs from the simulator."""
+
+    @property
+    def time(self) -> float: ...
+
+    @property
+    def plant(self) -> PlantParams: ...
+
+    def state(self) -> VehicleState: ...
+
+    def apply(self, command: Command) -> None: ...
+
+    def advance(self, duration: float) -> None: ...
+
+    def set_load_mass(self, load_mass: float) -> None: ...
+
+
+PlantFactory = Callable[[VehicleState, float], Plant]
+"""``factory(initial_state, start_time) -> plant``."""
+
+
+@dataclass(frozen=True)
+class SimObject:
+    """An object to pick: name, mass [kg], grasp point at rest (world ENU) [m]."""
+
+    name: str
+    mass: float
+    position: Vec3
+
+
+@dataclass(frozen=True)
+class SimVehicleConfig:
+    """The sim vehicle's settings.
+
+    speed: vehicle seconds per wall second (1 = real time); tick_s: physics and autopilot step
+    [s] of vehicle time; hover_norm_true: the normalised thrust that really hovers the boot mass
+    (the propulsion; the hover parameter boots at this value unless ``stock_params``);
+    start_xy: where the vehicle stands (load on the ground at ``ground_z``);
+    stall_telemetry: (start, duration) [s of vehicle time after arming] during which every
+    message but HEARTBEAT and COMMAND_ACK stops.
+    """
+
+    autopilot: ap.AutopilotName = "ardupilot"
+    stock_params: bool = False
+    speed: float = 1.0
+    tick_s: float = 0.002
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    hover_norm_true: float = 0.36
+    start_xy: tuple[float, float] = (0.0, 0.0)
+    ground_z: float = 0.0
+    objects: tuple[SimObject, ...] = ()
+    capture_radius: float = 0.05
+    gripper_close_s: float = 0.3
+    system_id: int = 1
+    component_id: int = 1
+    stall_telemetry: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if self.autopilot not in ap.AUTOPILOTS:
+            raise ValueError(f"autopilot: expected ardupilot or px4, got {self.autopilot!r}")
+        if not (math.isfinite(self.speed) and 0.0 < self.speed <= 100.0):
+            raise ValueError(f"speed: expected a multiple of real time in (0, 100], got {self.speed!r}")
+        if not 0.0 < self.tick_s <= 0.02:
+            raise ValueError(f"tick: expected a step in (0, 0.02] s, got {self.tick_s!r}")
+        if not 0.05 < self.hover_norm_true < 0.95:
+            raise ValueError(f"hover_norm_true: expected a value in (0.05, 0.95), got {self.hover_norm_true!r}")
+
+
+@dataclass(frozen=True)
+class SetpointRecord:
+    """One SET_ATTITUDE_TARGET as the vehicle saw it: MAVLink sequence number, the sender's
+    time_boot_ms, host monotonic time of receipt and of the tick that first applied it [s]."""
+
+    seq: int
+    time_boot_ms: int
+    host_recv: float
+    host_apply: float
+
+
+def default_plant_factory(config: SimVehicleConfig) -> PlantFactory:
+    """Factory of the actuated-joint simulator (zero joint torque over MAVLink: a free pendulum)."""
+
+    def make(initial: VehicleState, start_time: float) -> Plant:
+        return SimulatedVehicle(PlantParams(config.vehicle), initial, physics_step=config.tick_s, start_time=start_time)
+
+    return make
+
+
+class BuiltinGripper:
+    """A gripper at the link tip: closing takes ``close_s``; when closed it holds the nearest
+    object within ``capture_radius`` of the tip. The ACK only says the command was taken."""
+
+    OPEN, CLOSING, CLOSED_EMPTY, HOLDING = 0, 1, 2, 3
+
+    def __init__(self, objects: tuple[SimObject, ...], capture_radius: float, close_s: float) -> None:
+        self.objects: dict[str, SimObject] = {o.name: o for o in objects}
+        self.capture_radius = capture_radius
+        self.close_s = close_s
+        self.held: SimObject | None = None
+        self.code = self.OPEN
+        self._closing_until = 0.0
+
+    def grab(self, t: float) -> None:
+        if self.code == self.OPEN:
+            self.code = self.CLOSING
+            self._closing_until = t + self.close_s
+
+    def release(self, tip: Vec3) -> SimObject | None:
+        dropped = self.held
+        if dropped is not None:
+            self.objects[dropped.name] = SimObject(dropped.name, dropped.mass, tip)
+        self.held = None
+        self.code = self.OPEN
+        return dropped
+
+    def update(self, t: float, tip: Vec3) -> SimObject | None:
+        """Finish closing; the object grasped (None if none or not now)."""
+        if self.code != self.CLOSING or t < self._closing_until:
+            return None
+        best = None
+        for obj in self.objects.values():
+            d = norm(sub(obj.position, tip))
+            if d <= self.capture_radius and (best is None or d < best[0]):
+                best = (d, obj)
+        if best is None:
+            self.code = self.CLOSED_EMPTY
+            return None
+        self.held = best[1]
+        del self.objects[best[1].name]
+        self.code = self.HOLDING
+        return self.held
+
+    @property
+    def object_mass(self) -> float:
+        return self.held.mass if self.held is not None else 0.0
+
+
+_TELEMETRY = {
+    "HEARTBEAT": 0, "SYS_STATUS": 1, "ATTITUDE": 30, "ATTITUDE_QUATERNION": 31, "LOCAL_POSITION_NED": 32,
+    "BATTERY_STATUS": 147, "EXTENDED_SYS_STATE": 245, "DEBUG_VECT": 250, "NAMED_VALUE_INT": 252,
+}  # fmt: skip
+_TELEMETRY_BY_ID = {v: k for k, v in _TELEMETRY.items()}
+_DEFAULT_INTERVALS = {"HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "NAMED_VALUE_INT": 0.5}
+
+
+class SimVehicleServer:
+    """Serves one simulated vehicle on ``listen`` (a MAVLink URL). ``start()`` runs it in a
+    thread, ``serve()`` in the caller's; ``stop()`` ends it and closes the link."""
+
+    def __init__(
+        self,
+        listen: str,
+        config: SimVehicleConfig,
+        *,
+        plant_factory: PlantFactory | None = None,
+        signing_key: bytes | None = None,
+        log: Callable[[str], None] | None = None,
+    ) -> None:
+        self.config = config
+        self.profile = ap.profile(config.autopilot)
+        veh = config.vehicle
+        self._factory = plant_factory or default_plant_factory(config)
+        self._grounded_state = self._rest(config.start_xy)
+        self.plant = self._factory(self._grounded_state, 0.0)
+        self.base_load_mass = self.plant.plant.vehicle.load_mass
+        boot_mass = veh.quad_mass + self.base_load_mass
+        full_thrust = boot_mass * veh.gravity / config.hover_norm_true
+        self.params = self.profile.boot_values(config.stock_params)
+        if not config.stock_params:
+            self.params[self.profile.hover_param] = config.hover_norm_true
+        self.params.setdefault("SYSID_THISMAV" if config.autopilot == "ardupilot" else "MAV_SYS_ID", config.system_id)
+        self._param_types = {p.name: p.param_type for p in self.profile.params}
+        self._param_order = list(self.params)
+        self.autopilot = AutopilotEmulator(config.autopilot, self.params, full_thrust, veh.gravity)
+        self.gripper = BuiltinGripper(config.objects, config.capture_radius, config.gripper_close_s)
+        self.airborne = False
+        self.time = 0.0
+        self.link = MavlinkLink(
+            listen, system_id=config.system_id, component_id=config.component_id, signing_key=signing_key
+        )
+        self.setpoints: deque[SetpointRecord] = deque(maxlen=50000)
+        self._pending: list[tuple[int, int, float]] = []
+        self._intervals: dict[str, float] = dict(_DEFAULT_INTERVALS)
+        self._next_due: dict[str, float] = {}
+        self._stall_until = -1.0
+        self._stall_from: float | None = None
+        self._stall_length = 0.0
+        self._events_sent = 0
+        self._command = Command(0.0, ZERO)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._log = log
+        self.overruns = 0
+
+    # -- public --------------------------------------------------------------------------------
+    @property
+    def events(self) -> list[SimEvent]:
+        return list(self.autopilot.events)
+
+    @property
+    def mode(self) -> str:
+        return self.autopilot.mode
+
+    @property
+    def armed(self) -> bool:
+        return self.autopilot.armed
+
+    def state(self) -> VehicleState:
+        return self._grounded_state if not self.airborne else self.plant.state()
+
+    def stall_telemetry(self, duration_s: float) -> None:
+        """Stop all telemetry but heartbeats and acks for ``duration_s`` of vehicle time."""
+        self._stall_until = self.time + duration_s
+
+    def start(self) -> SimVehicleServer:
+        """Run in a daemon thread; returns self."""
+        self._thread = threading.Thread(target=self.serve, name="sim-vehicle", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop serving and close the link (idempotent)."""
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=5.0)
+        self.link.close()
+
+    def __enter__(self) -> SimVehicleServer:
+        return self.start()
+
+    def __exit__(self, *_exc: object) -> None:
+        self.stop()
+
+    def serve(self, duration_s: float | None = None) -> None:
+        """Serve until stop() (or ``duration_s`` of vehicle time), paced at ``config.speed``."""
+        tick, speed = self.config.tick_s, self.config.speed
+        wall0, sim0 = time.monotonic(), self.time
+        fd = self.link.fileno()
+        try:
+            while not self._stop.is_set():
+                if duration_s is not None and self.time - sim0 >= duration_s:
+                    break
+                deadline = wall0 + (self.time + tick - sim0) / speed
+                while True:
+                    self._drain()
+                    remaining = deadline - time.monotonic()
+                    if remaining <= 0.0:
+                        break
+                    select.select([fd], [], [], remaining)
+                if time.monotonic() - deadline > 0.25:  # too far behind: do not try to catch up
+                    self.overruns += 1
+                    wall0, sim0 = time.monotonic() - (self.time - sim0) / speed, sim0
+                self._tick()
+        finally:
+            if self._thread is None:
+                self.link.close()
+
+    # -- the tick ------------------------------------------------------------------------------
+    def _rest(self, xy: tuple[float, float]) -> VehicleState:
+        veh = self.config.vehicle
+        return rest_state((xy[0], xy[1], self.config.ground_z + veh.link_length), (0.0, 0.0, 1.0), veh.link_length)
+
+    def _tick(self) -> None:
+        tick = self.config.tick_s
+        t = self.time
+        emu = self.autopilot
+        host_now = time.monotonic()
+        for seq, boot_ms, recv in self._pending:
+            self.setpoints.append(SetpointRecord(seq, boot_ms, recv, host_now))
+        self._pending.clear()
+        was_armed = emu.armed
+        emu.supervise(t, self.airborne)
+        state = self.state()
+        cmd = emu.command(t, tick, state, self.airborne)
+        self._command = cmd
+        if not self.airborne:
+            veh = self.plant.plant.vehicle
+            if emu.armed and cmd.thrust > (veh.quad_mass + veh.load_mass) * veh.gravity:
+                self.plant = self._factory(self._grounded_state, t)
+                self.plant.set_load_mass(self.base_load_mass + self.gripper.object_mass)
+                self.airborne = True
+                emu.events.append(SimEvent(t, "liftoff", f"thrust {cmd.thrust:.2f} N"))
+        if self.airborne:
+            self.plant.apply(cmd)
+            self.plant.advance(tick)
+            self._check_touchdown(t + tick)
+        self.time = t + tick
+        tip = self.state().load_pos
+        grasped = self.gripper.update(self.time, tip)
+        if grasped is not None:
+            self.plant.set_load_mass(self.base_load_mass + grasped.mass)
+            emu.events.append(SimEvent(self.time, "grasp", f"holding {grasped.name} ({grasped.mass:g} kg)"))
+            self._send_gripper_state()
+        if emu.armed and not was_armed:
+            self._stall_from = None
+            if self.config.stall_telemetry is not None:
+                start, length = self.config.stall_telemetry
+                self._stall_from = self.time + start
+                self._stall_length = length
+        if self._stall_from is not None and self.time >= self._stall_from:
+            self._stall_until = self.time + self._stall_length
+            self._stall_from = None
+            emu.events.append(SimEvent(self.time, "stall", f"telemetry stalled for {self._stall_length:g} s"))
+        self._emit_telemetry()
+        self._emit_events()
+
+    def _check_touchdown(self, t: float) -> None:
+        s = self.plant.state()
+        ground = self.config.ground_z
+        if s.load_pos[2] > ground or s.load_vel[2] >= 0.0:
+            return
+        speed = -s.load_vel[2]
+        emu = self.autopilot
+        emu.events.append(SimEvent(t, "touchdown", f"at {speed:.2f} m/s" + (" (hard)" if speed > 1.0 else "")))
+        self.airborne = False
+        self._grounded_state = self._rest((s.load_pos[0], s.load_pos[1]))
+        if emu.mode in ("LAND", "AUTO_LAND"):
+            emu.disarm(t, True, False, why="landed")
+
+    # -- incoming ------------------------------------------------------------------------------
+    def _drain(self) -> None:
+        while True:
+            msg = self.link.recv(0.0)
+            if msg is None:
+                return
+            self._handle(msg)
+
+    def _handle(self, msg: Any) -> None:
+        kind = msg.get_type()
+        target = getattr(msg, "target_system", None)
+        if target not in (None, 0, self.config.system_id):
+            return
+        handler = getattr(self, f"_on_{kind.lower()}", None)
+        if handler is not None:
+            handler(msg)
+
+    def _on_heartbeat(self, msg: Any) -> None:
+        if msg.type == mavlink.MAV_TYPE_GCS or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
+            self.autopilot.gcs_heartbeat(self.time, msg.get_srcSystem())
+
+    def _on_set_attitude_target(self, msg: Any) -> None:
+        sp = parse_setpoint(
+            self.time,
+            msg.type_mask,
+            tuple(msg.q),
+            (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate),
+            msg.thrust,
+        )
+        if sp is not None and self.autopilot.accept_setpoint(sp):
+            self._pending.append((msg.get_seq(), msg.time_boot_ms, time.monotonic()))
+
+    def _on_set_mode(self, msg: Any) -> None:
+        custom = msg.custom_mode
+        self.autopilot.set_mode(self.time, ap.mode_name(self.config.autopilot, custom))
+
+    def _on_param_request_read(self, msg: Any) -> None:
+        name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id.decode()
+        if msg.param_index >= 0 and msg.param_index < len(self._param_order):
+            name = self._param_order[msg.param_index]
+        if name in self.params:
+            self._send_param(name)
+
+    def _on_param_request_list(self, _msg: Any) -> None:
+        for name in self._param_order:
+            self._send_param(name)
+
+    def _on_param_set(self, msg: Any) -> None:
+        name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id.decode()
+        if name not in self.params:
+            return
+        ptype = self._param_types.get(name, ap.MAV_PARAM_TYPE_REAL32)
+        self.params[name] = ap.decode_param_value(self.config.autopilot, msg.param_value, ptype)
+        self._send_param(name)
+
+    def _on_command_long(self, msg: Any) -> None:
+        p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        self._command_received(msg, msg.command, p)
+
+    def _on_command_int(self, msg: Any) -> None:
+        p = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
+        self._command_received(msg, msg.command, p)
+
+    def _command_received(self, msg: Any, command: int, p: tuple[float, ...]) -> None:
+        result, reason = self._run_command(command, p)
+        ack = self.link.mav.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        self.link.send(ack)
+        if reason:
+            self._statustext(reason, severity=4)
+
+    def _run_command(self, command: int, p: tuple[float, ...]) -> tuple[int, str]:
+        emu, t = self.autopilot, self.time
+        if command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            force = int(round(p[1])) == FORCE_ARM_MAGIC
+            if p[0] >= 0.5:
+                return emu.arm(t, force)
+            return emu.disarm(t, force, self.airborne)
+        if command == mavlink.MAV_CMD_DO_SET_MODE:
+            custom = ap.custom_mode_from_set_mode(self.config.autopilot, p[1], p[2])
+            return emu.set_mode(t, ap.mode_name(self.config.autopilot, custom))
+        if command == mavlink.MAV_CMD_NAV_LAND:
+            emu.land(t, "NAV_LAND")
+            return ACCEPTED, ""
+        if command == mavlink.MAV_CMD_DO_GRIPPER:
+            return self._gripper(int(round(p[1])))
+        if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self._set_interval(int(round(p[0])), p[1])
+        if command == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            return self._request_message(int(round(p[0])))
+        if command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._send_autopilot_version()
+            return ACCEPTED, ""
+        return UNSUPPORTED, ""
+
+    def _gripper(self, action: int) -> tuple[int, str]:
+        t = self.time
+        if action == mavlink.GRIPPER_ACTION_GRAB:
+            self.gripper.grab(t)
+            self.autopilot.events.append(SimEvent(t, "gripper", "grab"))
+        elif action == mavlink.GRIPPER_ACTION_RELEASE:
+            dropped = self.gripper.release(self.state().load_pos)
+            self.plant.set_load_mass(self.base_load_mass)
+            what = f"released {dropped.name}" if dropped is not None else "release (empty)"
+            self.autopilot.events.append(SimEvent(t, "release", what))
+        else:
+            return UNSUPPORTED, ""
+        self._send_gripper_state()
+        return ACCEPTED, ""
+
+    def _set_interval(self, msg_id: int, interval_us: float) -> tuple[int, str]:
+        name = _TELEMETRY_BY_ID.get(msg_id)
+        if name is None:
+            return UNSUPPORTED, ""
+        if interval_us < 0:
+            self._intervals.pop(name, None)
+        elif interval_us == 0:
+            if name in _DEFAULT_INTERVALS:
+                self._intervals[name] = _DEFAULT_INTERVALS[name]
+            else:
+                self._intervals.pop(name, None)
+        else:
+            self._intervals[name] = max(self.config.tick_s, interval_us * 1e-6)
+        self._next_due.pop(name, None)
+        return ACCEPTED, ""
+
+    def _request_message(self, msg_id: int) -> tuple[int, str]:
+        if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            self._send_autopilot_version()
+            return ACCEPTED, ""
+        name = _TELEMETRY_BY_ID.get(msg_id)
+        if name is None:
+            return UNSUPPORTED, ""
+        self._send_telemetry(name)
+        return ACCEPTED, ""
+
+    # -- outgoing ------------------------------------------------------------------------------
+    def _time_ms(self) -> int:
+        return int(self.time * 1000.0) & 0xFFFFFFFF
+
+    def _statustext(self, text: str, severity: int = 6) -> None:
+        self.link.send(self.link.mav.statustext_encode(severity, text[:50].encode()))
+
+    def _send_param(self, name: str) -> None:
+        ptype = self._param_types.get(name, ap.MAV_PARAM_TYPE_REAL32)
+        value = ap.encode_param_value(self.config.autopilot, self.params[name], ptype)
+        self.link.send(
+            self.link.mav.param_value_encode(
+                name.encode(), value, ptype, len(self._param_order), self._param_order.index(name)
+            )
+        )
+
+    def _send_autopilot_version(self) -> None:
+        caps = (
+            mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+            | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+        )
+        if self.config.autopilot == "px4":
+            caps |= mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+        else:
+            caps |= mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+        self.link.send(
+            self.link.mav.autopilot_version_encode(caps, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1)
+        )
+
+    def _send_gripper_state(self) -> None:
+        if self.time >= self._stall_until:
+            self.link.send(self.link.mav.named_value_int_encode(self._time_ms(), b"GRIPPER", self.gripper.code))
+
+    def _emit_telemetry(self) -> None:
+        t = self.time
+        stalled = t < self._stall_until
+        for name, interval in list(self._intervals.items()):
+            due = self._next_due.get(name, t)
+            if t + 1e-9 < due:
+                continue
+            self._next_due[name] = max(due + interval, t)
+            if stalled and name != "HEARTBEAT":
+                continue
+            self._send_telemetry(name)
+
+    def _emit_events(self) -> None:
+        events = self.autopilot.events
+        while self._events_sent < len(events):
+            ev = events[self._events_sent]
+            self._events_sent += 1
+            if ev.kind in ("mode", "setpoint_timeout", "gcs_failsafe", "armed", "disarmed", "touchdown"):
+                self._statustext(f"{ev.kind}: {ev.detail}", severity=4 if "failsafe" in ev.kind else 6)
+            if self._log is not None:
+                self._log(f"[{ev.time:8.3f}] {ev.kind}: {ev.detail}")
+
+    def _send_telemetry(self, name: str) -> None:
+        mav = self.link.mav
+        ms = self._time_ms()
+        s = self.state()
+        if name == "HEARTBEAT":
+            emu = self.autopilot
+            base = ap.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (ap.MAV_MODE_FLAG_SAFETY_ARMED if emu.armed else 0)
+            status = mavlink.MAV_STATE_ACTIVE if emu.armed else mavlink.MAV_STATE_STANDBY
+            msg = mav.heartbeat_encode(ap.MAV_TYPE_QUADROTOR, self.profile.mav_autopilot, base, emu.custom_mode, status)
+        elif name == "LOCAL_POSITION_NED":
+            p, v = enu_to_ned(s.quad_pos), enu_to_ned(s.quad_vel)
+            msg = mav.local_position_ned_encode(ms, *p, *v)
+        elif name in ("ATTITUDE_QUATERNION", "ATTITUDE"):
+            rate_frd = world_rate_to_body_frd(self._command.quad_rate if self.airborne else ZERO, s.attitude)
+            if name == "ATTITUDE":
+                r = attitude_enu_flu_to_ned_frd(s.attitude)
+                roll = math.atan2(r[2][1], r[2][2])
+                pitch = -math.asin(max(-1.0, min(1.0, r[2][0])))
+                yaw = math.atan2(r[1][0], r[0][0])
+                msg = mav.attitude_encode(ms, roll, pitch, yaw, *rate_frd)
+            else:
+                msg = mav.attitude_quaternion_encode(ms, *quaternion_ned_frd_from_attitude(s.attitude), *rate_frd)
+        elif name == "SYS_STATUS":
+            volts, remaining = self._battery()
+            msg = mav.sys_status_encode(0, 0, 0, 200, int(volts * 1000), 1000, remaining, 0, 0, 0, 0, 0, 0)
+        elif name == "BATTERY_STATUS":
+            volts, remaining = self._battery()
+            cells = [int(volts * 250)] * 4 + [65535] * 6
+            msg = mav.battery_status_encode(0, 0, 0, 2500, cells, 1000, -1, -1, remaining)
+        elif name == "EXTENDED_SYS_STATE":
+            landed = mavlink.MAV_LANDED_STATE_IN_AIR if self.airborne else mavlink.MAV_LANDED_STATE_ON_GROUND
+            msg = mav.extended_sys_state_encode(0, landed)
+        elif name == "DEBUG_VECT":
+            n = s.link_dir
+            w = s.link_rate if self.airborne else ZERO
+            self.link.send(mav.debug_vect_encode(b"LINK_N", int(self.time * 1e6), *enu_to_ned(n)))
+            msg = mav.debug_vect_encode(b"LINK_W", int(self.time * 1e6), *enu_to_ned(w))
+        elif name == "NAMED_VALUE_INT":
+            msg = mav.named_value_int_encode(ms, b"GRIPPER", self.gripper.code)
+        else:
+            return
+        self.link.send(msg)
+
+    def _battery(self) -> tuple[float, int]:
+        """A 4S pack draining over ten minutes of armed time: (volts, percent)."""
+        flown = self.time - self.autopilot.armed_at if self.autopilot.armed else 0.0
+        remaining = max(0.0, 1.0 - flown / 600.0)
+        return 14.0 + 2.8 * remaining, int(round(100 * remaining))
+
