@@ -1,0 +1,141 @@
+"""Pre-flight checks of a MAVLink vehicle, each failing with a one-line reason.
+
+Pure: the backend gathers a :class:`LinkSnapshot` (what it has observed on the link) and this
+module judges it against :class:`PreflightLimits` (from the mission file) and the autopilot's
+parameter rules (``vehicles/autopilot.py``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+from controller.vec3 import Vec3
+from vehicles import autopilot as ap
+from vehicles.mavlink_frames import HoverCalibration
+
+
+@dataclass(frozen=True)
+class PreflightLimits:
+    """Limits the vehicle must satisfy before arming.
+
+    heaviest_total_mass_kg: vehicle + gripper + heaviest object [kg] (None: skip the margin
+    check); max_hover_fraction: largest hover thrust / max thrust with that mass;
+    geofence_min_enu / geofence_max_enu: box corners in the mission (local ENU) frame [m];
+    min_battery_fraction: 0..1 (None: skip); max_heartbeat_age_s, max_state_age_s: freshness;
+    min_rate_fraction: the state streams must arrive at this fraction of the requested rate.
+    """
+
+    heaviest_total_mass_kg: float | None = None
+    max_hover_fraction: float = 0.7
+    geofence_min_enu: Vec3 | None = None
+    geofence_max_enu: Vec3 | None = None
+    min_battery_fraction: float | None = None
+    max_heartbeat_age_s: float = 2.0
+    max_state_age_s: float = 0.25
+    min_rate_fraction: float = 0.7
+
+
+@dataclass(frozen=True)
+class LinkSnapshot:
+    """What a backend has observed: ages [s] (None: never received), measured stream rates [Hz],
+    the position in the mission frame, the battery, the parameters read."""
+
+    heartbeat_age_s: float | None
+    position_age_s: float | None
+    attitude_age_s: float | None
+    position_rate_hz: float
+    attitude_rate_hz: float
+    expected_rate_hz: float
+    position_enu: Vec3 | None
+    battery_fraction: float | None
+    armed: bool
+    params: Mapping[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class PreflightReport:
+    """errors refuse arming; warnings are printed; fixes are what ``--configure`` would set."""
+
+    errors: tuple[str, ...]
+    warnings: tuple[str, ...]
+    fixes: Mapping[str, float]
+
+    @property
+    def ok(self) -> bool:
+        return not self.errors
+
+    def summary(self) -> str:
+        """One line: the first error and how many more."""
+        if not self.errors:
+            return "pre-flight checks passed"
+        more = f" (+{len(self.errors) - 1} more)" if len(self.errors) > 1 else ""
+        return f"{self.errors[0]}{more}"
+
+
+class PreflightError(RuntimeError):
+    """Arming refused; ``report`` holds every reason, ``str()`` is one line."""
+
+    def __init__(self, report: PreflightReport) -> None:
+        super().__init__(f"arming refused: {report.summary()}")
+        self.report = report
+
+
+def _stream_problem(what: str, age: float | None, rate: float, expected: float, limits: PreflightLimits) -> str | None:
+    if age is None:
+        return f"no {what} received: is the estimator's position valid and the stream requested?"
+    if age > limits.max_state_age_s:
+        return f"{what} is stale ({age:.2f} s old, limit {limits.max_state_age_s:g} s)"
+    if rate < limits.min_rate_fraction * expected:
+        return f"{what} arrives at {rate:.1f} Hz, below {limits.min_rate_fraction * expected:.1f} Hz"
+    return None
+
+
+def preflight_report(
+    autopilot: ap.AutopilotName,
+    snap: LinkSnapshot,
+    limits: PreflightLimits,
+    calibration: HoverCalibration | None,
+    gcs_system_id: int,
+) -> PreflightReport:
+    """Judge ``snap``; see :class:`PreflightReport`."""
+    errors: list[str] = []
+    warnings: list[str] = []
+    if snap.heartbeat_age_s is None or snap.heartbeat_age_s > limits.max_heartbeat_age_s:
+        age = "none" if snap.heartbeat_age_s is None else f"{snap.heartbeat_age_s:.1f} s old"
+        errors.append(f"heartbeat not fresh ({age}, limit {limits.max_heartbeat_age_s:g} s)")
+    for what, age, rate in (
+        ("LOCAL_POSITION_NED", snap.position_age_s, snap.position_rate_hz),
+        ("ATTITUDE_QUATERNION", snap.attitude_age_s, snap.attitude_rate_hz),
+    ):
+        problem = _stream_problem(what, age, rate, snap.expected_rate_hz, limits)
+        if problem:
+            errors.append(problem)
+    if snap.armed:
+        warnings.append("the vehicle is already armed")
+    findings = ap.check_params(autopilot, snap.params, gcs_system_id)
+    fixes = {f.name: f.fix for f in findings if f.fix is not None}
+    errors += [f.message for f in findings if f.fatal]
+    warnings += [f.message for f in findings if not f.fatal]
+    if calibration is not None and limits.heaviest_total_mass_kg is not None:
+        frac = calibration.hover_fraction(limits.heaviest_total_mass_kg)
+        if frac > limits.max_hover_fraction:
+            errors.append(
+                f"thrust margin: hovering {limits.heaviest_total_mass_kg:g} kg needs {frac:.2f} of full thrust, "
+                f"above the limit {limits.max_hover_fraction:g}"
+            )
+    if snap.position_enu is not None and limits.geofence_min_enu is not None and limits.geofence_max_enu is not None:
+        lo, hi, p = limits.geofence_min_enu, limits.geofence_max_enu, snap.position_enu
+        if not all(lo[i] <= p[i] <= hi[i] for i in range(3)):
+            errors.append(
+                f"outside the geofence: at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m, fence "
+                f"({lo[0]:g}, {lo[1]:g}, {lo[2]:g})..({hi[0]:g}, {hi[1]:g}, {hi[2]:g}) m"
+            )
+    if limits.min_battery_fraction is not None:
+        if snap.battery_fraction is None:
+            errors.append("no battery state received (SYS_STATUS)")
+        elif snap.battery_fraction < limits.min_battery_fraction:
+            errors.append(
+                f"battery at {100 * snap.battery_fraction:.0f} %, below {100 * limits.min_battery_fraction:.0f} %"
+            )
+    return PreflightReport(tuple(errors), tuple(warnings), fixes)
