@@ -8,6 +8,7 @@ Every error is a :class:`FileError` whose message is one line:
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,7 +39,10 @@ def format_key_path(key_path: KeyPath) -> str:
         if isinstance(k, int):
             out += f"[{k}]"
         else:
-            out += ("." if out else "") + str(k)
+            name = str(k)
+            if not name.isprintable():  # a key with a newline must not break the one-line message
+                name = repr(name)
+            out += ("." if out else "") + name
     return out
 
 
@@ -60,18 +64,33 @@ def _construct_mapping(loader: _LineLoader, node: yaml.MappingNode, deep: bool =
 
 _LineLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
 
+# YAML 1.1 (PyYAML) reads ``1e-3`` and ``1.5e3`` as strings: its floats need a dot and a signed
+# exponent. Read them as floats, as YAML 1.2 does, so that ``physics_step: 1e-3`` is a number.
+_LineLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."),
+)
 
-def _collect_lines(node: yaml.Node, path: KeyPath, lines: dict[KeyPath, int]) -> None:
+
+def _collect_lines(
+    node: yaml.Node, path: KeyPath, lines: dict[KeyPath, int], seen: set[int] | None = None
+) -> None:
     lines[path] = node.start_mark.line + 1
+    # An alias shares its anchor's node (possibly cyclically): descend into each node once only.
+    seen = set() if seen is None else seen
+    if id(node) in seen:
+        return
+    seen.add(id(node))
     if isinstance(node, yaml.MappingNode):
         for k, v in node.value:
             if isinstance(k, yaml.ScalarNode):
                 lines[(*path, k.value)] = k.start_mark.line + 1
-                _collect_lines(v, (*path, k.value), lines)
+                _collect_lines(v, (*path, k.value), lines, seen)
                 lines[(*path, k.value)] = k.start_mark.line + 1
     elif isinstance(node, yaml.SequenceNode):
         for i, v in enumerate(node.value):
-            _collect_lines(v, (*path, i), lines)
+            _collect_lines(v, (*path, i), lines, seen)
 
 
 @dataclass(frozen=True)
@@ -108,8 +127,15 @@ def parse_text(text: str, path: str) -> Document:
         line = mark.line + 1 if mark is not None else None
         problem = (exc.problem or exc.context or "invalid YAML").strip()
         raise FileError(path, line, (), f"invalid YAML: {problem}") from None
+    except yaml.reader.ReaderError as exc:  # a control character: no mark, but a position
+        line = text.count("\n", 0, exc.position) + 1
+        raise FileError(path, line, (), f"invalid YAML: {str(exc).splitlines()[0]}") from None
     except yaml.YAMLError as exc:
         raise FileError(path, None, (), f"invalid YAML: {str(exc).splitlines()[0]}") from None
+    except (ValueError, TypeError, OverflowError, RecursionError) as exc:
+        # raised by PyYAML's constructors: an impossible date, an unhashable (list) key, ...
+        first = (str(exc).splitlines() or [type(exc).__name__])[0]
+        raise FileError(path, None, (), f"invalid YAML: {first}") from None
     lines: dict[KeyPath, int] = {}
     if node is not None:
         _collect_lines(node, (), lines)
@@ -130,15 +156,31 @@ def load_file(path: str | Path) -> Document:
     return parse_text(text, p)
 
 
+def _is_finite_number(value: Any) -> bool:
+    """A finite int or float (not a bool, not an integer too large for a float)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    """``repr(value)``, cut to ``limit`` characters."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def _kind(value: Any) -> str:
     if value is None:
         return "nothing (null)"
     if isinstance(value, bool):
         return f"a boolean ({value})"
     if isinstance(value, (int, float)):
-        return f"a number ({value})"
+        return f"a number ({_short(value)})"
     if isinstance(value, str):
-        return f"a string ({value!r})"
+        return f"a string ({_short(value)})"
     if isinstance(value, list):
         return "a list"
     if isinstance(value, dict):
@@ -197,12 +239,12 @@ class Section:
             what += f" [{unit}]"
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.error(key, f"expected {what}, got {_kind(value)}")
-        if not math.isfinite(value) or (integer and int(value) != value):
-            raise self.error(key, f"expected {what}, got {value!r}")
+        if not _is_finite_number(value) or (integer and int(value) != value):
+            raise self.error(key, f"expected {what}, got {_short(value)}")
         if positive and value <= 0:
-            raise self.error(key, f"expected {what}, got {value!r}")
+            raise self.error(key, f"expected {what}, got {_short(value)}")
         if non_negative and value < 0:
-            raise self.error(key, f"expected {what}, got {value!r}")
+            raise self.error(key, f"expected {what}, got {_short(value)}")
         return int(value) if integer else float(value)
 
     def boolean(self, key: str, default: Any = _MISSING) -> bool:
@@ -217,7 +259,7 @@ class Section:
             expected = f"one of {', '.join(choices)}" if choices else "a non-empty string"
             raise self.error(key, f"expected {expected}, got {_kind(value)}")
         if choices is not None and value not in choices:
-            raise self.error(key, f"expected one of {', '.join(choices)}, got {value!r}")
+            raise self.error(key, f"expected one of {', '.join(choices)}, got {_short(value)}")
         return value
 
     def vec3(self, key: str, default: Any = _MISSING, *, unit_vector: bool = False) -> tuple[float, float, float]:
@@ -229,9 +271,10 @@ class Section:
         if (
             not isinstance(value, (list, tuple))
             or len(value) != 3
-            or any(isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) for v in value)
+            or not all(_is_finite_number(v) for v in value)
         ):
-            raise self.error(key, f"expected {what}, got {_kind(value) if not isinstance(value, list) else value}")
+            got = _kind(value) if not isinstance(value, list) else _short(value)
+            raise self.error(key, f"expected {what}, got {got}")
         v = (float(value[0]), float(value[1]), float(value[2]))
         if unit_vector and abs(math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2) - 1.0) > 1e-6:
             raise self.error(key, f"expected a unit vector (norm 1), got {list(value)}")
@@ -252,6 +295,14 @@ class Section:
         if not isinstance(value, list):
             raise self.error(key, f"expected a list, got {_kind(value)}")
         yield from enumerate(value)
+
+    def mappings(self, key: str, default: Any = _MISSING) -> Iterator[tuple[int, Section]]:
+        """The items of the list at ``key``, each a mapping read as a :class:`Section` whose key
+        path is ``key[i]``."""
+        for i, value in self.items(key, default):
+            if not isinstance(value, dict):
+                raise self.doc.error((*self.key_path, key, i), f"expected a mapping, got {_kind(value)}")
+            yield i, Section(self.doc, (*self.key_path, key, i), value)
 
     def subsection(self, key: str | int, value: Any) -> Section:
         """A mapping found inside a list item or a union-typed value."""

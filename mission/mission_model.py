@@ -1,0 +1,314 @@
+"""The mission as the runner sees it: a frozen dataclass tree, built and validated by
+:mod:`mission.mission_file`.
+
+World frame z up, gravity ``-g e3``, the ground at z = 0, SI units throughout. Every value
+here has already passed the loader's checks (see the README's "The mission file"); the
+dataclasses themselves only hold and derive.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from controller.params import Gains, VehicleParams
+from controller.vec3 import Vec3
+
+JOINTS = ("locked", "actuated")
+"""``locked``: the link is fixed along the thrust axis, one rigid body, only the centre-of-mass
+law runs, no torque is sent (the paper's experiments). ``actuated``: the link swings on the ball
+joint and the link law drives the joint torque (the paper's model and simulation)."""
+
+SAFE_ACTIONS = ("land", "hold")
+"""What a safety abort does: ``land`` (hold, then land where it is) or ``hold`` (hover in place)."""
+
+PHASES_WITH_LINK_DIR = ("cruise", "descend", "grasp", "release")
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    """The vehicle (``vehicle:``).
+
+    quad_mass: quadrotor mass M [kg], > 0.
+    link_length: link length L [m], > 0.
+    gripper_mass: mass at the link tip with no object [kg], >= 0.
+    joint: ``"locked"`` or ``"actuated"`` (see :data:`JOINTS`).
+    thrust_min, thrust_max: total-thrust limits [N], 0 <= thrust_min < thrust_max.
+    max_rate: limit on the norm of the quadrotor's angular velocity [rad/s], > 0.
+    max_torque: joint-torque limit (norm) [N m], > 0; always set when the joint is actuated,
+        None when the joint is locked and the file does not give it.
+    capture_radius: the gripper captures an object whose grasp point is within this distance
+        of the link tip [m], > 0.
+    gravity: g [m/s^2], > 0.
+    """
+
+    quad_mass: float
+    link_length: float
+    gripper_mass: float
+    joint: str
+    thrust_min: float
+    thrust_max: float
+    max_rate: float
+    max_torque: float | None
+    capture_radius: float
+    gravity: float = 9.81
+
+    @property
+    def locked(self) -> bool:
+        """True when the joint is ``locked``."""
+        return self.joint == "locked"
+
+    def tip_mass(self, object_mass: float = 0.0) -> float:
+        """Mass at the link tip [kg]: the gripper plus the object it carries (``object_mass``, kg)."""
+        return self.gripper_mass + object_mass
+
+    def to_params(self, object_mass: float = 0.0) -> VehicleParams:
+        """Controller/plant parameters with ``object_mass`` [kg] in the gripper (0: empty).
+
+        ``VehicleParams.load_mass`` is the whole tip mass, gripper included:
+        ``gripper_mass + object_mass``.
+        """
+        return VehicleParams(
+            quad_mass=self.quad_mass,
+            load_mass=self.tip_mass(object_mass),
+            link_length=self.link_length,
+            gravity=self.gravity,
+        )
+
+    def hover_thrust(self, object_mass: float = 0.0) -> float:
+        """Thrust that holds the vehicle in hover with ``object_mass`` [kg] in the gripper [N]."""
+        return (self.quad_mass + self.tip_mass(object_mass)) * self.gravity
+
+
+@dataclass(frozen=True)
+class Geofence:
+    """An axis-aligned box [m] that the quadrotor and the link tip must stay in; ``min`` < ``max``
+    component-wise."""
+
+    min: Vec3
+    max: Vec3
+
+    def contains(self, p: Vec3, tol: float = 1e-9) -> bool:
+        """Whether point ``p`` [m] is inside the box (boundary included, ``tol`` m of slack)."""
+        return all(self.min[i] - tol <= p[i] <= self.max[i] + tol for i in range(3))
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """An object to pick (``world.objects[i]``).
+
+    name: unique among the objects; mass: [kg], > 0; position: where its grasp point rests [m].
+    """
+
+    name: str
+    mass: float
+    position: Vec3
+
+
+@dataclass(frozen=True)
+class TargetSpec:
+    """A drop target (``world.targets[i]``).
+
+    name: unique among the targets; position: where the grasp point of a placed object should
+    end up [m]; placement_tolerance: largest horizontal distance from ``position`` that counts as
+    placed [m], > 0 (default 0.05).
+    """
+
+    name: str
+    position: Vec3
+    placement_tolerance: float = 0.05
+
+
+@dataclass(frozen=True)
+class WorldSpec:
+    """The world (``world:``).
+
+    home: the quadrotor's position at rest on the launch stand [m] (link tip at ``home - L e3``,
+    above the ground); home_heading: heading held through the mission [rad]; geofence: the box;
+    objects, targets: non-empty, names unique within each.
+    """
+
+    home: Vec3
+    home_heading: float
+    geofence: Geofence
+    objects: tuple[ObjectSpec, ...]
+    targets: tuple[TargetSpec, ...]
+
+
+@dataclass(frozen=True)
+class Task:
+    """One ``{pick: OBJECT, place: TARGET}`` entry of ``tasks:`` (names of a known object and
+    target; an object is picked at most once)."""
+
+    pick: str
+    place: str
+
+
+@dataclass(frozen=True)
+class LinkDirections:
+    """Link-direction references n_d per phase (``profile.link_dir``): unit vectors from the link
+    tip to the quadrotor, z > 0 (the load below); default ``[0, 0, 1]`` (hanging straight down).
+    Always ``[0, 0, 1]`` with a locked joint."""
+
+    cruise: Vec3 = (0.0, 0.0, 1.0)
+    descend: Vec3 = (0.0, 0.0, 1.0)
+    grasp: Vec3 = (0.0, 0.0, 1.0)
+    release: Vec3 = (0.0, 0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class ProfileSpec:
+    """How the mission is flown (``profile:``).
+
+    cruise_altitude: quadrotor altitude for transit [m], above home and every grasp/release
+        height, inside the geofence.
+    cruise_speed: transit speed [m/s], > 0. descent_speed: descent speed [m/s], > 0.
+    gate_tolerance: radius of the descent gate on the position error [m], > 0.
+    hover_time: settle time before a descent and after a grasp/release [s], >= 0.
+    dwell_time: time held at the grasp/release point [s], >= 0.
+    grasp_retries: retries after a missed grasp before aborting [-], integer >= 0.
+    link_dir: n_d per phase.
+    """
+
+    cruise_altitude: float
+    cruise_speed: float
+    descent_speed: float
+    gate_tolerance: float
+    hover_time: float
+    dwell_time: float
+    grasp_retries: int
+    link_dir: LinkDirections = LinkDirections()
+
+
+@dataclass(frozen=True)
+class ControlSpec:
+    """The sampled-data loop (``control:``).
+
+    rate_hz: control rate [Hz], > 0. torque_rate_hz: rate at which the joint torque alone is
+    recomputed [Hz], a whole multiple of ``rate_hz``; None: the torque is held with the rest.
+    """
+
+    rate_hz: float
+    torque_rate_hz: float | None = None
+
+    @property
+    def period(self) -> float:
+        """Control period [s]."""
+        return 1.0 / self.rate_hz
+
+    @property
+    def torque_period(self) -> float:
+        """Period of the torque updates [s] (the control period when ``torque_rate_hz`` is None)."""
+        return 1.0 / (self.torque_rate_hz if self.torque_rate_hz is not None else self.rate_hz)
+
+    @property
+    def torque_ticks_per_control(self) -> int:
+        """Torque updates per control period [-] (1 when ``torque_rate_hz`` is None)."""
+        return round(self.period / self.torque_period)
+
+
+@dataclass(frozen=True)
+class TurbulenceSpec:
+    """Ground-effect turbulence (``simulator.turbulence``): a seeded first-order Gauss-Markov
+    force on the quadrotor while it is below ``height`` above the ground under it.
+
+    height: [m], > 0. force_std: std of the gust force at the ground [N], >= 0 (0: off), fading
+    linearly to 0 at ``height``. correlation_time: [s], > 0.
+    """
+
+    height: float
+    force_std: float
+    correlation_time: float
+
+    def std_at(self, height_above_ground: float) -> float:
+        """Gust force std [N] with the quadrotor ``height_above_ground`` [m] above the ground."""
+        if height_above_ground >= self.height:
+            return 0.0
+        return self.force_std * (1.0 - max(height_above_ground, 0.0) / self.height)
+
+
+@dataclass(frozen=True)
+class SimulatorSpec:
+    """The built-in simulator (``simulator:``).
+
+    physics_step: integration step [s], > 0, divides the control (and torque) period.
+    thrust_disturbance: constant thrust disturbance b [N], ``|b| <= dist_bound + proj_margin``.
+    seed: random seed, integer >= 0. turbulence: ground-effect turbulence.
+    """
+
+    physics_step: float
+    thrust_disturbance: float
+    seed: int
+    turbulence: TurbulenceSpec
+
+
+@dataclass(frozen=True)
+class SafetySpec:
+    """Safety limits (``safety:``).
+
+    max_pos_err: abort when ``||P - P*||`` exceeds it [m], > 0.
+    battery_min: abort below this battery fraction [-], in [0, 1] (MAVLink backends).
+    safe_action: ``"land"`` or ``"hold"`` (see :data:`SAFE_ACTIONS`).
+    """
+
+    max_pos_err: float
+    battery_min: float
+    safe_action: str
+
+
+@dataclass(frozen=True)
+class Mission:
+    """A validated mission file.
+
+    name: the mission's name. source: the file it came from (as given to the loader, for
+    messages). controller: the gains (``controller:`` over the paper's Fig. 2 defaults).
+    """
+
+    name: str
+    source: str
+    vehicle: VehicleSpec
+    world: WorldSpec
+    tasks: tuple[Task, ...]
+    profile: ProfileSpec
+    controller: Gains
+    control: ControlSpec
+    simulator: SimulatorSpec
+    safety: SafetySpec
+
+    def gains(self) -> Gains:
+        """The controller gains and estimator settings."""
+        return self.controller
+
+    def object(self, name: str) -> ObjectSpec:
+        """The object called ``name``; KeyError if there is none."""
+        for o in self.world.objects:
+            if o.name == name:
+                return o
+        raise KeyError(name)
+
+    def target(self, name: str) -> TargetSpec:
+        """The target called ``name``; KeyError if there is none."""
+        for t in self.world.targets:
+            if t.name == name:
+                return t
+        raise KeyError(name)
+
+    @property
+    def heaviest_object(self) -> ObjectSpec:
+        """The heaviest object that a task picks."""
+        return max((self.object(t.pick) for t in self.tasks), key=lambda o: o.mass)
+
+    def grasp_point(self, obj: ObjectSpec | str) -> Vec3:
+        """Quadrotor position [m] with the link tip on ``obj``'s grasp point and the link along
+        ``profile.link_dir.grasp``."""
+        o = self.object(obj) if isinstance(obj, str) else obj
+        return _above(o.position, self.vehicle.link_length, self.profile.link_dir.grasp)
+
+    def release_point(self, target: TargetSpec | str) -> Vec3:
+        """Quadrotor position [m] with the link tip on ``target``'s position and the link along
+        ``profile.link_dir.release``."""
+        t = self.target(target) if isinstance(target, str) else target
+        return _above(t.position, self.vehicle.link_length, self.profile.link_dir.release)
+
+
+def _above(tip: Vec3, length: float, n: Vec3) -> Vec3:
+    return (tip[0] + length * n[0], tip[1] + length * n[1], tip[2] + length * n[2])
