@@ -1,0 +1,20 @@
+"""MCAP logs of aeromanip runs: the writer, the reader, crash recovery and CSV export.
+
+This package is the only MCAP code of the project and knows nothing of the controller's, the
+vehicles' or the mission's classes: it takes and returns plain records (dicts) whose fields are
+listed, with units, in :mod:`logs.channels`.
+"""
+
+from logs.channels import CHANNELS, REPLAY_TOPICS, REQUIRED_TOPICS, Channel, Field
+from logs.errors import LogError
+from logs.export import ExportedFile, export_csv
+from logs.reader import LogMessage, LogReader, RawMessage, StoredAttachment
+from logs.recover import RecoveryReport, recover
+from logs.scene import SceneMarker
+from logs.writer import LogAttachment, LogWriter, run_metadata
+
+__all__ = [
+    "CHANNELS", "REPLAY_TOPICS", "REQUIRED_TOPICS", "Channel", "ExportedFile", "Field", "LogAttachment",
+    "LogError", "LogMessage", "LogReader", "LogWriter", "RawMessage", "RecoveryReport", "SceneMarker",
+    "StoredAttachment", "export_csv", "recover", "run_metadata",
+]

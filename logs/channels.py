@@ -1,0 +1,207 @@
+"""The channels of an aeromanip log: topics, fields, units and their JSON Schemas.
+
+One table (:data:`CHANNELS`) is the single source for the writer (field order, validation), the
+reader (which channels a log must have), the CSV export (column names) and the JSON Schemas stored
+in the file. Every record is a flat JSON object; vectors are arrays of 3 numbers, the attitude is
+the rotation matrix body (FLU) -> world (z up) as 9 numbers, row-major.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal
+
+FieldKind = Literal["number", "vec3", "mat3", "string", "string_or_null", "integer_or_null", "object"]
+
+STATE = "/vehicle/state"
+REFERENCE = "/reference"
+COMMAND = "/command"
+COMMAND_APPLIED = "/command/applied"
+INTERNALS = "/controller/internals"
+EVENTS = "/mission/events"
+SUMMARY = "/mission/summary"
+TF = "/tf"
+SCENE = "/scene"
+
+MESSAGE_ENCODING = "json"
+SCHEMA_ENCODING = "jsonschema"
+
+_AXES = ("x", "y", "z")
+
+
+@dataclass(frozen=True)
+class Field:
+    """One field of a record: its JSON name, shape, unit and meaning."""
+
+    name: str
+    kind: FieldKind
+    unit: str = ""
+    description: str = ""
+    choices: tuple[str, ...] = ()
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """The CSV column names of this field (vectors and matrices flattened)."""
+        if self.kind == "vec3":
+            return tuple(f"{self.name}_{a}" for a in _AXES)
+        if self.kind == "mat3":
+            return tuple(f"{self.name}_{i}{j}" for i in range(3) for j in range(3))
+        return (self.name,)
+
+    @property
+    def length(self) -> int | None:
+        """The array length for vectors and matrices, None for scalars."""
+        return {"vec3": 3, "mat3": 9}.get(self.kind)
+
+    def json_schema(self) -> dict[str, Any]:
+        """The JSON Schema of the field. Numbers may be null: a non-finite float is logged as null."""
+        text = self.description + (f" [{self.unit}]" if self.unit else "")
+        number = {"type": ["number", "null"]}
+        if self.kind == "number":
+            out: dict[str, Any] = dict(number)
+        elif self.kind in ("vec3", "mat3"):
+            n = self.length
+            out = {"type": "array", "items": number, "minItems": n, "maxItems": n}
+        elif self.kind == "string":
+            out = {"type": "string"}
+            if self.choices:
+                out["enum"] = list(self.choices)
+        elif self.kind == "string_or_null":
+            out = {"type": ["string", "null"]}
+        elif self.kind == "integer_or_null":
+            out = {"type": ["integer", "null"]}
+        else:
+            out = {"type": "object"}
+        if text:
+            out["description"] = text
+        return out
+
+
+@dataclass(frozen=True)
+class Channel:
+    """A replay channel: topic, schema name and fields (``fields`` empty: a free-form object)."""
+
+    topic: str
+    schema_name: str
+    description: str
+    fields: tuple[Field, ...] = ()
+
+    @property
+    def free_form(self) -> bool:
+        return not self.fields
+
+    @property
+    def field_names(self) -> tuple[str, ...]:
+        return tuple(f.name for f in self.fields)
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        return tuple(c for f in self.fields for c in f.columns)
+
+    @property
+    def file_stem(self) -> str:
+        """A file name for this channel: ``/vehicle/state`` -> ``vehicle_state``."""
+        return self.topic.strip("/").replace("/", "_")
+
+    def json_schema(self) -> dict[str, Any]:
+        schema: dict[str, Any] = {
+            "$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": self.schema_name,
+            "description": self.description,
+            "type": "object",
+        }
+        if self.fields:
+            schema["properties"] = {f.name: f.json_schema() for f in self.fields}
+            schema["required"] = list(self.field_names)
+            schema["additionalProperties"] = False
+        return schema
+
+
+def _f(name: str, kind: FieldKind, unit: str = "", description: str = "", choices: tuple[str, ...] = ()) -> Field:
+    return Field(name, kind, unit, description, choices)
+
+
+_T = _f("t", "number", "s", "the run's clock: simulated time, or the host's monotonic time on a vehicle")
+
+_COMMAND_FIELDS = (
+    _T,
+    _f("tick", "string", "", "which loop issued the command", ("control", "torque")),
+    _f("thrust", "number", "N", "U, total thrust along the thrust direction"),
+    _f("quad_rate", "vec3", "rad/s", "the quadrotor's angular velocity, world frame"),
+    _f("link_torque", "vec3", "N m", "tau, joint torque on the link"),
+)
+
+CHANNELS: dict[str, Channel] = {
+    c.topic: c
+    for c in (
+        Channel(STATE, "aeromanip.VehicleState", "The vehicle state as the controller saw it", (
+            _T,
+            _f("quad_pos", "vec3", "m", "P, quadrotor position (world, z up)"),
+            _f("quad_vel", "vec3", "m/s", "V, quadrotor velocity"),
+            _f("load_pos", "vec3", "m", "p, load position"),
+            _f("load_vel", "vec3", "m/s", "v, load velocity"),
+            _f("attitude", "mat3", "", "R, rotation body (FLU) -> world, row-major"),
+            _f("thrust_dir", "vec3", "", "r = R e3, unit thrust direction"),
+            _f("link_dir", "vec3", "", "n = (P - p)/|P - p|, unit link direction"),
+            _f("link_rate", "vec3", "rad/s", "w, the link's angular velocity"),
+        )),
+        Channel(REFERENCE, "aeromanip.Reference", "References with their time derivatives 0..3", (
+            _T,
+            _f("quad_pos", "vec3", "m", "P*, reference quadrotor position"),
+            _f("quad_vel", "vec3", "m/s", "P*'"),
+            _f("quad_acc", "vec3", "m/s^2", "P*''"),
+            _f("quad_jerk", "vec3", "m/s^3", "P*'''"),
+            _f("link_dir", "vec3", "", "n_d, reference link direction (unit)"),
+            _f("link_dir_d", "vec3", "1/s", "n_d'"),
+            _f("link_dir_dd", "vec3", "1/s^2", "n_d''"),
+            _f("link_dir_ddd", "vec3", "1/s^3", "n_d'''"),
+            _f("heading", "number", "rad", "psi*, reference heading (yaw of body x about +z from +x)"),
+        )),
+        Channel(COMMAND, "aeromanip.Command", "The commands the controller issued", _COMMAND_FIELDS),
+        Channel(COMMAND_APPLIED, "aeromanip.Command", "The commands as the vehicle applied them", _COMMAND_FIELDS),
+        Channel(INTERNALS, "aeromanip.ControllerInternals", "What the control law computed on the way", (
+            _T,
+            _f("cm_pos_err", "vec3", "m", "e, centre-of-mass position error"),
+            _f("cm_vel_err", "vec3", "m/s", "ve, centre-of-mass velocity error"),
+            _f("acc_cmd", "vec3", "m/s^2", "T*, commanded acceleration"),
+            _f("thrust_dir_cmd", "vec3", "", "n* = T*/|T*|, commanded thrust direction"),
+            _f("thrust_dir_err", "number", "", "1 - r.n*"),
+            _f("link_err", "number", "", "1 - n.n_d"),
+            _f("link_rate_err", "vec3", "rad/s", "w_err, link rate error"),
+            _f("lyap_cm", "number", "", "V_x1, centre-of-mass Lyapunov value"),
+            _f("lyap_rate_cm", "number", "1/s", "W_x1, its decrease-rate bound"),
+            _f("lyap_link", "number", "", "V_x2, link Lyapunov value"),
+            _f("lyap_rate_link", "number", "1/s", "W_x2, its decrease-rate bound"),
+            _f("est_input", "number", "N/s", "y, the estimator input before projection"),
+            _f("thrust_acc", "number", "m/s^2", "u = r.T*, nominal thrust per total mass"),
+            _f("dist_est", "number", "N", "b_hat, thrust disturbance estimate"),
+            _f("dist_est_rate", "number", "N/s", "b_hat', its rate"),
+            _f("load_mass_ctrl", "number", "kg", "the load mass the controller uses"),
+            _f("pos_err", "number", "m", "|P - P*|, quadrotor position error"),
+        )),
+        Channel(EVENTS, "aeromanip.MissionEvent", "Mission events (phases, gate, grasp, release, mass switch)", (
+            _T,
+            _f("kind", "string", "", "phase, gate_pause, gate_resume, grasp_attempt, grasp_result, release, "
+               "mass_switch, abort, failsafe, ..."),
+            _f("phase", "string_or_null", "", "the mission phase (the phase entered, for kind = phase)"),
+            _f("task", "integer_or_null", "", "index of the pick-and-place task"),
+            _f("data", "object", "", "event-specific fields"),
+        )),
+        Channel(SUMMARY, "aeromanip.MissionSummary", "The run's summary, written once at the end"),
+    )
+}
+
+REPLAY_TOPICS: tuple[str, ...] = tuple(CHANNELS)
+"""The replay-critical channels, in the order they are registered."""
+
+REQUIRED_TOPICS: tuple[str, ...] = (STATE, REFERENCE, COMMAND, INTERNALS, EVENTS)
+"""Channels every aeromanip log has (``/command/applied`` depends on the backend; the summary is
+missing from a log whose run did not finish)."""
+
+
+def channel(topic: str) -> Channel:
+    """The channel of ``topic``; ValueError naming the known topics for an unknown one."""
+    try:
+        return CHANNELS[topic]
+    except KeyError:
+        raise ValueError(f"unknown topic {topic!r} (known: {', '.join(CHANNELS)})") from None

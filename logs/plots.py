@@ -1,0 +1,217 @@
+"""The pictures of ``aeromanip replay plot``: matplotlib (Agg) PNGs of one log.
+
+- ``path_3d.png``: the quadrotor's and the load's paths, the reference path, pick and drop points;
+- ``position_error.png``: |P - P*| with the phases shaded and the gate pauses marked;
+- ``link_error.png``: 1 - n.n_d and |w_err|;
+- ``commands.png``: thrust, angular-velocity and torque commands (and as applied, when logged);
+- ``disturbance.png``: the thrust-disturbance estimate b_hat and its rate;
+- ``mass.png``: the load mass the controller used, with the mass switches.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from logs import channels as ch
+from logs.errors import LogError
+from logs.reader import LogReader
+from logs.timeline import RunReport, build_report
+
+
+@dataclass(frozen=True)
+class Series:
+    """The records of one channel as arrays: ``t`` (N,), and per field (N,), (N, 3) or (N, 9)."""
+
+    t: np.ndarray
+    fields: dict[str, np.ndarray]
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+def load_series(log: LogReader, topics: Iterable[str]) -> dict[str, Series]:
+    """Numeric fields of ``topics`` as arrays (one pass over the file; null -> NaN)."""
+    wanted = list(topics)
+    rows: dict[str, list[dict[str, Any]]] = {t: [] for t in wanted}
+    for m in log.messages(wanted):
+        rows[m.topic].append(m.record)
+    out = {}
+    for topic, records in rows.items():
+        spec = ch.CHANNELS[topic]
+        fields = {}
+        for f in spec.fields:
+            if f.kind in ("number", "vec3", "mat3"):
+                n = f.length
+                empty = np.empty((0,) if n is None else (0, n))
+                fields[f.name] = np.array([r[f.name] for r in records], dtype=float) if records else empty
+        out[topic] = Series(fields.pop("t"), fields)
+    return out
+
+
+def _shade_phases(ax: Any, report: RunReport, label: bool = True) -> None:
+    colors = ("#e8eef8", "#f6efe2")
+    for i, p in enumerate(report.phases):
+        ax.axvspan(p.start, p.end, color=colors[i % 2], zorder=0, lw=0)
+        if label:
+            ax.text((p.start + p.end) / 2, 1.0, p.phase, transform=ax.get_xaxis_transform(), ha="center",
+                    va="bottom", fontsize=7, rotation=30, clip_on=False)
+    for g in report.gate_pauses:
+        end = g.end if g.end is not None else report.t_end
+        if end is not None:
+            ax.axvspan(g.start, end, color="tab:red", alpha=0.2, zorder=1, lw=0, hatch="//")
+        ax.axvline(g.start, color="tab:red", lw=0.8, ls="--", zorder=2)
+
+
+def _mark_points(log: LogReader, report: RunReport, state: Series) -> list[tuple[str, str, np.ndarray]]:
+    """(kind, label, position) of the pick and drop points: the mission's markers when given,
+    and the load's position at each successful grasp and each release."""
+    points = []
+    text = log.metadata.get("scene_markers", {}).get("json")
+    if text:
+        try:
+            for m in json.loads(text):
+                points.append((str(m.get("kind", "pick")), str(m.get("label", "")), np.array(m["position"], float)))
+        except (ValueError, KeyError, TypeError):
+            pass
+    if len(state):
+        for e in report.grasps + report.releases:
+            if e.kind == "grasp_result" and e.data.get("success") is False:
+                continue
+            if e.kind == "grasp_attempt":
+                continue
+            i = min(int(np.searchsorted(state.t, e.t)), len(state) - 1)
+            kind = "pick" if e.kind == "grasp_result" else "drop"
+            points.append((kind, f"{kind} {'' if e.task is None else e.task}".strip(), state.fields["load_pos"][i]))
+    return points
+
+
+def write_plots(log: LogReader, out_dir: str | os.PathLike[str]) -> list[Path]:
+    """Writes the PNGs into ``out_dir`` (created if needed); returns their paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise LogError(out, f"cannot create the output directory: {exc.strerror or exc}") from None
+    report = build_report(log)
+    topics = [t for t in (ch.STATE, ch.REFERENCE, ch.COMMAND, ch.COMMAND_APPLIED, ch.INTERNALS) if t in log.topics]
+    s = load_series(log, topics)
+    empty = Series(np.empty(0), {})
+    state, ref, cmd, internals = (s.get(t, empty) for t in (ch.STATE, ch.REFERENCE, ch.COMMAND, ch.INTERNALS))
+    applied = s.get(ch.COMMAND_APPLIED, empty)
+    title = f"{report.run_info.get('mission', log.path.name)} ({report.run_info.get('backend', '?')})"
+    files: list[Path] = []
+
+    def save(fig: Any, name: str) -> None:
+        fig.suptitle(title, fontsize=9)
+        path = out / name
+        try:
+            fig.savefig(path, dpi=110)
+        except OSError as exc:
+            raise LogError(path, f"cannot write: {exc.strerror or exc}") from None
+        finally:
+            plt.close(fig)
+        files.append(path)
+
+    # 3-D path
+    fig = plt.figure(figsize=(7, 6))
+    ax = fig.add_subplot(projection="3d")
+    if len(state):
+        q, p = state.fields["quad_pos"], state.fields["load_pos"]
+        ax.plot(q[:, 0], q[:, 1], q[:, 2], color="tab:blue", lw=1.2, label="quadrotor P")
+        ax.plot(p[:, 0], p[:, 1], p[:, 2], color="tab:orange", lw=1.0, label="load p")
+    if len(ref):
+        r = ref.fields["quad_pos"]
+        ax.plot(r[:, 0], r[:, 1], r[:, 2], color="tab:green", lw=1.0, ls="--", label="reference P*")
+    styles = {"pick": ("tab:purple", "^"), "drop": ("tab:cyan", "v")}
+    for kind, label, pos in _mark_points(log, report, state):
+        c, m = styles.get(kind, ("gray", "o"))
+        ax.scatter([pos[0]], [pos[1]], [pos[2]], color=c, marker=m, s=50, depthshade=False)
+        ax.text(pos[0], pos[1], pos[2], f" {label}", fontsize=7, color=c)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.legend(loc="upper left", fontsize=8)
+    save(fig, "path_3d.png")
+
+    # position error
+    fig, ax = plt.subplots(figsize=(9, 4), layout="constrained")
+    _shade_phases(ax, report)
+    if len(internals):
+        ax.plot(internals.t, internals.fields["pos_err"], color="tab:blue", lw=1.0, label="|P - P*|")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("position error |P - P*| [m]")
+    ax.legend(loc="upper right", fontsize=8)
+    save(fig, "position_error.png")
+
+    # link error
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 5), sharex=True, layout="constrained")
+    _shade_phases(a1, report)
+    _shade_phases(a2, report, label=False)
+    if len(internals):
+        a1.plot(internals.t, internals.fields["link_err"], color="tab:blue", lw=1.0)
+        a2.plot(internals.t, np.linalg.norm(internals.fields["link_rate_err"], axis=1), color="tab:orange", lw=1.0)
+    a1.set_ylabel("link error 1 - n.n_d")
+    a2.set_ylabel("|link rate error| [rad/s]")
+    a2.set_xlabel("t [s]")
+    save(fig, "link_error.png")
+
+    # commands
+    fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(9, 7), sharex=True, layout="constrained")
+    for a in (a1, a2, a3):
+        _shade_phases(a, report, label=a is a1)
+    for series, style, tag in ((cmd, "-", "commanded"), (applied, ":", "applied")):
+        if not len(series):
+            continue
+        a1.plot(series.t, series.fields["thrust"], ls=style, color="tab:blue", lw=1.0, label=f"thrust ({tag})")
+        for i, axis in enumerate("xyz"):
+            color = ("tab:red", "tab:green", "tab:blue")[i]
+            a2.plot(series.t, series.fields["quad_rate"][:, i], ls=style, color=color, lw=0.9, label=f"{axis} ({tag})")
+            a3.plot(series.t, series.fields["link_torque"][:, i], ls=style, color=color, lw=0.9,
+                    label=f"{axis} ({tag})")
+    a1.set_ylabel("thrust U [N]")
+    a2.set_ylabel("quad rate [rad/s]")
+    a3.set_ylabel("link torque [N m]")
+    a3.set_xlabel("t [s]")
+    for a in (a1, a2, a3):
+        if a.get_legend_handles_labels()[0]:
+            a.legend(loc="upper right", fontsize=7, ncol=2)
+    save(fig, "commands.png")
+
+    # disturbance estimate
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 5), sharex=True, layout="constrained")
+    _shade_phases(a1, report)
+    _shade_phases(a2, report, label=False)
+    if len(internals):
+        a1.plot(internals.t, internals.fields["dist_est"], color="tab:blue", lw=1.0)
+        a2.plot(internals.t, internals.fields["dist_est_rate"], color="tab:orange", lw=1.0)
+    a1.set_ylabel("disturbance estimate b_hat [N]")
+    a2.set_ylabel("b_hat' [N/s]")
+    a2.set_xlabel("t [s]")
+    save(fig, "disturbance.png")
+
+    # mass parameter
+    fig, ax = plt.subplots(figsize=(9, 3.5), layout="constrained")
+    _shade_phases(ax, report)
+    if len(internals):
+        ax.step(internals.t, internals.fields["load_mass_ctrl"], where="post", color="tab:blue", lw=1.2)
+    for e in report.mass_switches:
+        ax.axvline(e.t, color="tab:purple", lw=0.8, ls="--")
+        if "new" in e.data:
+            ax.annotate(f"{e.data.get('old')} -> {e.data.get('new')} kg", (e.t, 0.5),
+                        xycoords=("data", "axes fraction"), fontsize=7, rotation=90, ha="right")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("load mass used [kg]")
+    save(fig, "mass.png")
+    return files
