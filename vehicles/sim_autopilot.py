@@ -37,6 +37,8 @@ ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 FORCE_ARM_MAGIC = 21196
 PX4_STREAM_GAP_S = 0.5  # a gap longer than this (< 2 Hz) restarts PX4's "stream running" clock
 IDLE_THROTTLE = 0.05
+FLARE_HEIGHT_M = 0.6
+FLARE_SPEED_M_S = 0.2
 ARM_MODES_ARDUPILOT = ("STABILIZE", "ACRO", "ALT_HOLD", "GUIDED", "GUIDED_NOGPS", "LOITER", "POSHOLD", "BRAKE")
 
 
@@ -101,6 +103,8 @@ class AutopilotEmulator:
         self._stream_start: float | None = None
         self._vz_integral = 0.0
         self._hold_xy: tuple[float, float] | None = None
+        self.height_agl = 0.0
+        """Height of the link tip above the surface under it [m] (the range finder), set by the server."""
         self.events: list[SimEvent] = []
 
     # -- bookkeeping ---------------------------------------------------------------------------
@@ -271,6 +275,8 @@ class AutopilotEmulator:
                 "MPC_LAND_SPEED", 0.7
             )
             vz_target = -float(speed)
+            if self.height_agl < FLARE_HEIGHT_M:
+                vz_target = max(vz_target, -FLARE_SPEED_M_S)  # final approach: touch down gently
         else:
             vz_target = 0.0
         ax = ay = 0.0

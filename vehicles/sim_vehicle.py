@@ -11,11 +11,13 @@ ATTITUDE_QUATERNION, ATTITUDE, SYS_STATUS, BATTERY_STATUS, EXTENDED_SYS_STATE, t
 (DEBUG_VECT "LINK_N": unit vector load -> quadrotor, NED; "LINK_W": its angular velocity, NED)
 and the gripper state (NAMED_VALUE_INT "GRIPPER": 0 open, 1 closing, 2 closed empty, 3 holding).
 
-The plant is any object with the simulator's interface (``time``, ``state()``, ``apply()``,
-``advance(dt)``, ``set_load_mass()``, ``plant``) made by a factory from a rest state, so the
-locked-joint simulator plugs in; the default is :class:`vehicles.simulator.SimulatedVehicle`.
-While on the ground the plant is not integrated; it lifts off when the thrust exceeds the weight
-and is put back at rest when the load touches the ground.
+The plant is the built-in simulator (:class:`vehicles.simulator.SimulatedVehicle`, locked joint
+by default: quadrotor, link and load one rigid body, the link along the thrust axis) built by a
+factory, so a mission's world (stand, objects, pads, turbulence) plugs in. It starts resting,
+lifts off when the thrust exceeds the weight, and touches down through the simulator's
+``land()`` when the link tip (or the quadrotor, on the stand) reaches a surface slowly enough; a
+faster arrival is a crash (disarmed, frozen). The gripper is the simulator's, with a closing
+time: DO_GRIPPER is acknowledged at once, the reported state says later whether an object is held.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from typing import Any, Protocol
 
 from controller.params import VehicleParams
 from controller.types import Command, VehicleState
-from controller.vec3 import ZERO, Vec3, norm, sub
+from controller.vec3 import ZERO
 from vehicles import autopilot as ap
 from vehicles.mavlink_frames import (
     attitude_enu_flu_to_ned_frd,
@@ -48,14 +50,20 @@ from vehicles.sim_autopilot import (
     SimEvent,
     parse_setpoint,
 )
+from vehicles.sim_world import SimObject, SimWorld, surface_height
 from vehicles.simulator import PlantParams, SimulatedVehicle, rest_state
+
+CRASH_DEPTH_M = 0.05
+CLEARANCE_M = 0.1
+"""Height above its lift-off point the vehicle must reach before a touchdown can be detected."""
+"""A link tip this far below the surface under it has hit it too fast to land: a crash."""
 
 
 class Plant(Protocol):
-    """What the sim vehicle needs from the simulator."""
+    """What the sim vehicle needs from the simulator (:class:`SimulatedVehicle` has it)."""
 
-    @property
-    def time(self) -> float: ...
+    resting: bool
+    world: SimWorld
 
     @property
     def plant(self) -> PlantParams: ...
@@ -66,20 +74,15 @@ class Plant(Protocol):
 
     def advance(self, duration: float) -> None: ...
 
-    def set_load_mass(self, load_mass: float) -> None: ...
+    def grasp(self) -> bool: ...
+
+    def release(self) -> bool: ...
+
+    def land(self) -> bool: ...
 
 
-PlantFactory = Callable[[VehicleState, float], Plant]
-"""``factory(initial_state, start_time) -> plant``."""
-
-
-@dataclass(frozen=True)
-class SimObject:
-    """An object to pick: name, mass [kg], grasp point at rest (world ENU) [m]."""
-
-    name: str
-    mass: float
-    position: Vec3
+PlantFactory = Callable[[], Plant]
+"""``factory() -> plant``, resting where the vehicle boots."""
 
 
 @dataclass(frozen=True)
@@ -89,9 +92,10 @@ class SimVehicleConfig:
     speed: vehicle seconds per wall second (1 = real time); tick_s: physics and autopilot step
     [s] of vehicle time; hover_norm_true: the normalised thrust that really hovers the boot mass
     (the propulsion; the hover parameter boots at this value unless ``stock_params``);
-    start_xy: where the vehicle stands (load on the ground at ``ground_z``);
-    stall_telemetry: (start, duration) [s of vehicle time after arming] during which every
-    message but HEARTBEAT and COMMAND_ACK stops.
+    start_xy: where the default plant rests (link tip on the ground); objects: what the default
+    plant's gripper can pick; joint: "locked" (MAVLink flies the rigid body) or "actuated" (a free
+    pendulum: no torque goes over MAVLink); stall_telemetry: (start, duration) [s of vehicle time
+    after arming] during which every message but HEARTBEAT and COMMAND_ACK stops.
     """
 
     autopilot: ap.AutopilotName = "ardupilot"
@@ -101,10 +105,10 @@ class SimVehicleConfig:
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     hover_norm_true: float = 0.36
     start_xy: tuple[float, float] = (0.0, 0.0)
-    ground_z: float = 0.0
     objects: tuple[SimObject, ...] = ()
     capture_radius: float = 0.05
     gripper_close_s: float = 0.3
+    joint: str = "locked"
     system_id: int = 1
     component_id: int = 1
     stall_telemetry: tuple[float, float] | None = None
@@ -132,61 +136,50 @@ class SetpointRecord:
 
 
 def default_plant_factory(config: SimVehicleConfig) -> PlantFactory:
-    """Factory of the actuated-joint simulator (zero joint torque over MAVLink: a free pendulum)."""
+    """The simulator resting on the ground at ``start_xy`` with ``config.objects`` to pick; the
+    empty gripper is the vehicle's load mass."""
 
-    def make(initial: VehicleState, start_time: float) -> Plant:
-        return SimulatedVehicle(PlantParams(config.vehicle), initial, physics_step=config.tick_s, start_time=start_time)
+    def make() -> Plant:
+        veh = config.vehicle
+        quad = (config.start_xy[0], config.start_xy[1], veh.link_length)
+        world = SimWorld(objects=config.objects, gripper_mass=veh.load_mass, capture_radius=config.capture_radius)
+        return SimulatedVehicle(
+            PlantParams(veh), rest_state(quad, (0.0, 0.0, 1.0), veh.link_length), physics_step=config.tick_s,
+            joint=config.joint, world=world, resting=True,
+        )  # fmt: skip
 
     return make
 
 
-class BuiltinGripper:
-    """A gripper at the link tip: closing takes ``close_s``; when closed it holds the nearest
-    object within ``capture_radius`` of the tip. The ACK only says the command was taken."""
+class GripperEmulator:
+    """The vehicle's gripper around the simulator's: closing takes ``close_s``, then the
+    simulator decides whether an object is caught (codes as reported in NAMED_VALUE_INT)."""
 
     OPEN, CLOSING, CLOSED_EMPTY, HOLDING = 0, 1, 2, 3
 
-    def __init__(self, objects: tuple[SimObject, ...], capture_radius: float, close_s: float) -> None:
-        self.objects: dict[str, SimObject] = {o.name: o for o in objects}
-        self.capture_radius = capture_radius
+    def __init__(self, close_s: float) -> None:
         self.close_s = close_s
-        self.held: SimObject | None = None
         self.code = self.OPEN
         self._closing_until = 0.0
 
     def grab(self, t: float) -> None:
-        if self.code == self.OPEN:
+        if self.code in (self.OPEN, self.CLOSED_EMPTY):
             self.code = self.CLOSING
             self._closing_until = t + self.close_s
 
-    def release(self, tip: Vec3) -> SimObject | None:
-        dropped = self.held
-        if dropped is not None:
-            self.objects[dropped.name] = SimObject(dropped.name, dropped.mass, tip)
-        self.held = None
+    def release(self, plant: Plant) -> bool:
+        """Open; True when an object was dropped."""
+        dropped = plant.release()
         self.code = self.OPEN
         return dropped
 
-    def update(self, t: float, tip: Vec3) -> SimObject | None:
-        """Finish closing; the object grasped (None if none or not now)."""
+    def update(self, t: float, plant: Plant) -> bool | None:
+        """Finish closing: True (holding) / False (empty) when it finished now, else None."""
         if self.code != self.CLOSING or t < self._closing_until:
             return None
-        best = None
-        for obj in self.objects.values():
-            d = norm(sub(obj.position, tip))
-            if d <= self.capture_radius and (best is None or d < best[0]):
-                best = (d, obj)
-        if best is None:
-            self.code = self.CLOSED_EMPTY
-            return None
-        self.held = best[1]
-        del self.objects[best[1].name]
-        self.code = self.HOLDING
-        return self.held
-
-    @property
-    def object_mass(self) -> float:
-        return self.held.mass if self.held is not None else 0.0
+        held = plant.grasp()
+        self.code = self.HOLDING if held else self.CLOSED_EMPTY
+        return held
 
 
 _TELEMETRY = {
@@ -212,13 +205,9 @@ class SimVehicleServer:
     ) -> None:
         self.config = config
         self.profile = ap.profile(config.autopilot)
-        veh = config.vehicle
-        self._factory = plant_factory or default_plant_factory(config)
-        self._grounded_state = self._rest(config.start_xy)
-        self.plant = self._factory(self._grounded_state, 0.0)
-        self.base_load_mass = self.plant.plant.vehicle.load_mass
-        boot_mass = veh.quad_mass + self.base_load_mass
-        full_thrust = boot_mass * veh.gravity / config.hover_norm_true
+        self.plant = (plant_factory or default_plant_factory(config))()
+        veh = self.plant.plant.vehicle
+        full_thrust = veh.total_mass * veh.gravity / config.hover_norm_true
         self.params = self.profile.boot_values(config.stock_params)
         if not config.stock_params:
             self.params[self.profile.hover_param] = config.hover_norm_true
@@ -226,8 +215,10 @@ class SimVehicleServer:
         self._param_types = {p.name: p.param_type for p in self.profile.params}
         self._param_order = list(self.params)
         self.autopilot = AutopilotEmulator(config.autopilot, self.params, full_thrust, veh.gravity)
-        self.gripper = BuiltinGripper(config.objects, config.capture_radius, config.gripper_close_s)
-        self.airborne = False
+        self.gripper = GripperEmulator(config.gripper_close_s)
+        self.crashed = False
+        self._liftoff_z = 0.0
+        self._cleared = False
         self.time = 0.0
         self.link = MavlinkLink(
             listen, system_id=config.system_id, component_id=config.component_id, signing_key=signing_key
@@ -259,8 +250,12 @@ class SimVehicleServer:
     def armed(self) -> bool:
         return self.autopilot.armed
 
+    @property
+    def airborne(self) -> bool:
+        return not self.plant.resting and not self.crashed
+
     def state(self) -> VehicleState:
-        return self._grounded_state if not self.airborne else self.plant.state()
+        return self.plant.state()
 
     def stall_telemetry(self, duration_s: float) -> None:
         """Stop all telemetry but heartbeats and acks for ``duration_s`` of vehicle time."""
@@ -301,19 +296,15 @@ class SimVehicleServer:
                     if remaining <= 0.0:
                         break
                     select.select([fd], [], [], remaining)
-                if time.monotonic() - deadline > 0.25:  # too far behind: do not try to catch up
+                if time.monotonic() - deadline > 0.25:  # far behind: re-anchor rather than race
                     self.overruns += 1
-                    wall0, sim0 = time.monotonic() - (self.time - sim0) / speed, sim0
+                    wall0, sim0 = time.monotonic(), self.time
                 self._tick()
         finally:
             if self._thread is None:
                 self.link.close()
 
     # -- the tick ------------------------------------------------------------------------------
-    def _rest(self, xy: tuple[float, float]) -> VehicleState:
-        veh = self.config.vehicle
-        return rest_state((xy[0], xy[1], self.config.ground_z + veh.link_length), (0.0, 0.0, 1.0), veh.link_length)
-
     def _tick(self) -> None:
         tick = self.config.tick_s
         t = self.time
@@ -322,35 +313,31 @@ class SimVehicleServer:
         for seq, boot_ms, recv in self._pending:
             self.setpoints.append(SetpointRecord(seq, boot_ms, recv, host_now))
         self._pending.clear()
-        was_armed = emu.armed
-        emu.supervise(t, self.airborne)
-        state = self.state()
-        cmd = emu.command(t, tick, state, self.airborne)
+        was_armed, was_airborne = emu.armed, self.airborne
+        state = self.plant.state()
+        tip = state.load_pos
+        emu.height_agl = tip[2] - surface_height(self.plant.world, tip[0], tip[1])
+        emu.supervise(t, was_airborne)
+        cmd = emu.command(t, tick, state, was_airborne)
         self._command = cmd
-        if not self.airborne:
-            veh = self.plant.plant.vehicle
-            if emu.armed and cmd.thrust > (veh.quad_mass + veh.load_mass) * veh.gravity:
-                self.plant = self._factory(self._grounded_state, t)
-                self.plant.set_load_mass(self.base_load_mass + self.gripper.object_mass)
-                self.airborne = True
-                emu.events.append(SimEvent(t, "liftoff", f"thrust {cmd.thrust:.2f} N"))
-        if self.airborne:
+        if not self.crashed:
             self.plant.apply(cmd)
             self.plant.advance(tick)
-            self._check_touchdown(t + tick)
         self.time = t + tick
-        tip = self.state().load_pos
-        grasped = self.gripper.update(self.time, tip)
-        if grasped is not None:
-            self.plant.set_load_mass(self.base_load_mass + grasped.mass)
-            emu.events.append(SimEvent(self.time, "grasp", f"holding {grasped.name} ({grasped.mass:g} kg)"))
+        if self.airborne and not was_airborne:
+            emu.events.append(SimEvent(self.time, "liftoff", f"thrust {cmd.thrust:.2f} N"))
+            self._liftoff_z = state.quad_pos[2]
+            self._cleared = False
+        if self.airborne:
+            self._check_touchdown()
+        held = self.gripper.update(self.time, self.plant)
+        if held is not None:
+            what = "holding an object" if held else "closed on nothing"
+            emu.events.append(SimEvent(self.time, "grasp" if held else "grasp_missed", what))
             self._send_gripper_state()
-        if emu.armed and not was_armed:
-            self._stall_from = None
-            if self.config.stall_telemetry is not None:
-                start, length = self.config.stall_telemetry
-                self._stall_from = self.time + start
-                self._stall_length = length
+        if emu.armed and not was_armed and self.config.stall_telemetry is not None:
+            start, self._stall_length = self.config.stall_telemetry
+            self._stall_from = self.time + start
         if self._stall_from is not None and self.time >= self._stall_from:
             self._stall_until = self.time + self._stall_length
             self._stall_from = None
@@ -358,18 +345,25 @@ class SimVehicleServer:
         self._emit_telemetry()
         self._emit_events()
 
-    def _check_touchdown(self, t: float) -> None:
+    def _check_touchdown(self) -> None:
         s = self.plant.state()
-        ground = self.config.ground_z
-        if s.load_pos[2] > ground or s.load_vel[2] >= 0.0:
+        if not self._cleared:  # no touchdown before having left the surface
+            self._cleared = s.quad_pos[2] > self._liftoff_z + CLEARANCE_M
+            if not self._cleared:
+                return
+        if s.quad_vel[2] > 0.05:
             return
-        speed = -s.load_vel[2]
+        tip = s.load_pos
+        surface = surface_height(self.plant.world, tip[0], tip[1])
         emu = self.autopilot
-        emu.events.append(SimEvent(t, "touchdown", f"at {speed:.2f} m/s" + (" (hard)" if speed > 1.0 else "")))
-        self.airborne = False
-        self._grounded_state = self._rest((s.load_pos[0], s.load_pos[1]))
-        if emu.mode in ("LAND", "AUTO_LAND"):
-            emu.disarm(t, True, False, why="landed")
+        if self.plant.land():
+            emu.events.append(SimEvent(self.time, "touchdown", f"at {-s.quad_vel[2]:.2f} m/s"))
+            if emu.mode in ("LAND", "AUTO_LAND"):
+                emu.disarm(self.time, True, False, why="landed")
+        elif tip[2] < surface - CRASH_DEPTH_M:
+            self.crashed = True
+            emu.events.append(SimEvent(self.time, "crash", f"hit the surface at {-s.quad_vel[2]:.2f} m/s"))
+            emu.disarm(self.time, True, False, why="crashed")
 
     # -- incoming ------------------------------------------------------------------------------
     def _drain(self) -> None:
@@ -471,9 +465,8 @@ class SimVehicleServer:
             self.gripper.grab(t)
             self.autopilot.events.append(SimEvent(t, "gripper", "grab"))
         elif action == mavlink.GRIPPER_ACTION_RELEASE:
-            dropped = self.gripper.release(self.state().load_pos)
-            self.plant.set_load_mass(self.base_load_mass)
-            what = f"released {dropped.name}" if dropped is not None else "release (empty)"
+            dropped = self.gripper.release(self.plant)
+            what = "released the object" if dropped else "released (empty)"
             self.autopilot.events.append(SimEvent(t, "release", what))
         else:
             return UNSUPPORTED, ""

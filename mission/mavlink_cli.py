@@ -1,0 +1,156 @@
+"""Command-line pieces for flying over MAVLink: the ``aeromanip sim-vehicle`` command, and the
+options and config builder the ``run`` command uses for ``--backend mavlink|mavsdk``.
+
+``mission/cli.py`` registers the command with ``add_sim_vehicle_parser(subparsers)`` and adds
+the connection options to ``run`` with ``add_mavlink_arguments(parser)``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+
+class CliError(Exception):
+    """A user error: printed as one line, exit code 2."""
+
+
+def _error(message: str) -> int:
+    print(f"aeromanip: error: {message}", file=sys.stderr)
+    return 2
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0.0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
+def _stall(text: str) -> tuple[float, float]:
+    try:
+        start, length = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected START:DURATION in seconds, got {text!r}") from None
+    if start < 0.0 or length <= 0.0:
+        raise argparse.ArgumentTypeError(f"expected START >= 0 and DURATION > 0, got {text!r}")
+    return start, length
+
+
+def add_sim_vehicle_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register ``sim-vehicle`` on an ``add_subparsers()`` object; returns its parser."""
+    p = subparsers.add_parser(
+        "sim-vehicle",
+        help="serve the simulator as an ArduPilot or PX4 vehicle over MAVLink (for dry runs and CI)",
+        description="Serve the built-in simulator (locked joint) as a MAVLink vehicle. Pair it with "
+        "'aeromanip run MISSION --backend mavlink --connect udpout:127.0.0.1:PORT --arm' after "
+        "'--listen udpin:127.0.0.1:PORT'.",
+    )
+    p.add_argument("--listen", required=True, metavar="URL", help="MAVLink URL, e.g. udpin:127.0.0.1:14550")
+    p.add_argument("--autopilot", required=True, choices=("ardupilot", "px4"), help="autopilot to emulate")
+    p.add_argument("--stock-params", action="store_true",
+                   help="boot with the autopilot's stock parameters (the backend then refuses to arm)")
+    p.add_argument("--signing-key", metavar="KEY", help="MAVLink 2 signing: 64 hex characters or a passphrase")
+    p.add_argument("--speed", type=_positive_float, default=1.0, metavar="F",
+                   help="run at F times real time (default 1)")
+    p.add_argument("--tick", type=_positive_float, default=0.002, metavar="S",
+                   help="physics/autopilot step in seconds (default 0.002)")
+    p.add_argument("--hover-thrust", type=float, default=0.36, metavar="N",
+                   help="normalised thrust that truly hovers the vehicle (default 0.36)")
+    p.add_argument("--joint", choices=("locked", "actuated"), default="locked", help="default locked")
+    p.add_argument("--stall-telemetry", type=_stall, metavar="START:DURATION",
+                   help="stop the telemetry (not heartbeats) START s after arming for DURATION s")
+    p.add_argument("--duration", type=_positive_float, metavar="S", help="exit after S s of vehicle time")
+    p.add_argument("--quiet", action="store_true", help="do not print the vehicle's events")
+    p.set_defaults(func=cmd_sim_vehicle)
+    return p
+
+
+def cmd_sim_vehicle(args: argparse.Namespace) -> int:
+    """Run the sim vehicle until Ctrl-C / SIGTERM / --duration; 0 on a clean stop, 2 on errors."""
+    from vehicles.mavlink_link import LinkError, parse_signing_key
+    from vehicles.sim_vehicle import SimVehicleConfig, SimVehicleServer
+
+    try:
+        key = parse_signing_key(args.signing_key) if args.signing_key is not None else None
+        config = SimVehicleConfig(
+            autopilot=args.autopilot,
+            stock_params=args.stock_params,
+            speed=args.speed,
+            tick_s=args.tick,
+            hover_norm_true=args.hover_thrust,
+            joint=args.joint,
+            stall_telemetry=args.stall_telemetry,
+        )
+        log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+        server = SimVehicleServer(args.listen, config, signing_key=key, log=log)
+    except (ValueError, LinkError, OSError) as exc:
+        return _error(str(exc))
+    params = "stock" if args.stock_params else "configured"
+    signed = ", signed" if key is not None else ""
+    print(f"sim vehicle: {args.autopilot} on {args.listen} ({params} parameters, {args.speed:g}x real time"
+          f"{signed}); Ctrl-C to stop", flush=True)  # fmt: skip
+
+    def on_term(_signum: int, _frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, on_term)
+    try:
+        server.serve(args.duration)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        server.stop()
+    return 0
+
+
+# -- run --backend mavlink|mavsdk --------------------------------------------------------------
+def add_mavlink_arguments(parser: argparse.ArgumentParser) -> None:
+    """The connection and safety options of ``run`` for the MAVLink backends."""
+    g = parser.add_argument_group("MAVLink backends (--backend mavlink | mavsdk)")
+    g.add_argument("--connect", metavar="URL",
+                   help="udpin:HOST:PORT, udpout:HOST:PORT, udpout://HOST:PORT, tcp:HOST:PORT or /dev/ttyX:BAUD")
+    g.add_argument("--autopilot", choices=("ardupilot", "px4"), help="expected autopilot (default: from the heartbeat)")
+    g.add_argument("--rate", type=_positive_float, default=50.0, metavar="HZ", help="control rate (default 50)")
+    g.add_argument("--signing-key", metavar="KEY", help="MAVLink 2 signing key (pymavlink backend only)")
+    g.add_argument("--arm", action="store_true", help="arm the vehicle (never done without this flag)")
+    g.add_argument("--configure", action="store_true", help="set the autopilot parameters the checks ask for")
+
+
+def mavlink_config_from_args(args: argparse.Namespace, mass_cal_kg: float, link_length_m: float,
+                             hover_norm: float | None = None) -> Any:
+    """A :class:`vehicles.mavlink_backend.MavlinkConfig` from the ``run`` options; raises
+    :class:`CliError` with a one-line reason."""
+    from vehicles.mavlink_backend import MavlinkConfig
+    from vehicles.mavlink_link import LinkError, parse_signing_key, parse_url
+
+    if not args.connect:
+        raise CliError("--connect: required with a MAVLink backend")
+    try:
+        parse_url(args.connect)
+        key = parse_signing_key(args.signing_key) if args.signing_key is not None else None
+        return MavlinkConfig(url=args.connect, mass_cal_kg=mass_cal_kg, link_length_m=link_length_m,
+                             autopilot=args.autopilot, rate_hz=args.rate, hover_norm=hover_norm,
+                             signing_key=key)  # fmt: skip
+    except (LinkError, ValueError) as exc:
+        raise CliError(str(exc)) from None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m mission.mavlink_cli sim-vehicle ...`` (the same as ``aeromanip sim-vehicle``)."""
+    parser = argparse.ArgumentParser(prog="aeromanip")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_sim_vehicle_parser(sub)
+    args = parser.parse_args(argv)
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
