@@ -51,6 +51,7 @@ MAV_RESULT_NAMES = {0: "accepted", 1: "temporarily rejected", 2: "denied", 3: "u
                     5: "in progress", 6: "cancelled"}  # fmt: skip
 FORCE_MAGIC = 21196
 KEEPALIVE_PERIOD_S = 0.05
+RATE_SETTLE_S = 0.6
 
 
 class VehicleError(RuntimeError):
@@ -130,7 +131,7 @@ class _Stamped:
 
 
 class _RateMeter:
-    """Arrival rate over the last second."""
+    """Arrival rate over the last second (over the arrivals' own span while it is shorter)."""
 
     def __init__(self) -> None:
         self._times: deque[float] = deque(maxlen=2000)
@@ -139,8 +140,10 @@ class _RateMeter:
         self._times.append(t)
 
     def rate(self, now: float, window: float = 1.0) -> float:
-        n = sum(1 for x in self._times if now - x <= window)
-        return n / window
+        recent = [x for x in self._times if now - x <= window]
+        if len(recent) < 2:
+            return 0.0
+        return (len(recent) - 1) / max(recent[-1] - recent[0], 1e-6)
 
 
 class MavlinkVehicle:
@@ -157,6 +160,7 @@ class MavlinkVehicle:
         self._cv = threading.Condition()
         self._heartbeat: _Stamped | None = None
         self._position: _Stamped | None = None
+        self._first_state_host: float | None = None
         self._attitude: _Stamped | None = None
         self._link_n: _Stamped | None = None
         self._link_w: _Stamped | None = None
@@ -227,6 +231,7 @@ class MavlinkVehicle:
             self.request_interval(msg_id, 1e6, required=False)
         if cfg.link_message:
             self.request_interval(mavlink.MAVLINK_MSG_ID_DEBUG_VECT, interval_us, required=True)
+        self._wait(lambda: self._position is not None and self._attitude is not None, 1.0)
         hover = cfg.hover_norm if cfg.hover_norm is not None else self.read_param(self.profile.hover_param)
         try:
             self.calibration = HoverCalibration(hover, cfg.mass_cal_kg, cfg.gravity)
@@ -287,6 +292,8 @@ class MavlinkVehicle:
                 self._clock.append((now, boot_ms / 1000.0))
             vt = boot_ms / 1000.0 if boot_ms is not None else self._vehicle_time_locked(now)
             if kind == "LOCAL_POSITION_NED":
+                if self._position is None:
+                    self._first_state_host = now
                 self._position = _Stamped(msg, now, vt)
                 self._pos_rate.tick(now)
             elif kind == "ATTITUDE_QUATERNION":
@@ -554,7 +561,14 @@ class MavlinkVehicle:
 
     # -- pre-flight, arming, modes -------------------------------------------------------------
     def snapshot(self) -> LinkSnapshot:
-        """What the link has shown so far, for :func:`preflight_report`."""
+        """What the link has shown so far, for :func:`preflight_report` (waits until the state
+        streams have run for ``RATE_SETTLE_S`` so their rates can be measured)."""
+        with self._cv:
+            first = self._first_state_host
+        if first is not None:
+            settle = first + RATE_SETTLE_S - time.monotonic()
+            if settle > 0.0:
+                self._wait(lambda: False, settle)  # keeps a running stream alive
         now = time.monotonic()
         params = self.read_params(self.profile.checked_params)
         h = self.health()
@@ -585,7 +599,7 @@ class MavlinkVehicle:
             report = preflight_report(self.autopilot, self.snapshot(), limits, self.calibration, self.config.system_id)
             if report.ok or time.monotonic() >= deadline:
                 return report
-            time.sleep(0.5)
+            self._wait(lambda: False, 0.5)
 
     def configure(self, limits: PreflightLimits | None = None) -> list[str]:
         """Set every parameter a check wants changed (``--configure``); returns what was set."""

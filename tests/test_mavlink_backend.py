@@ -1,0 +1,439 @@
+"""The pymavlink backend against the MAVLink sim vehicle over loopback UDP (127.0.0.1, random
+free ports), for both autopilots: connection, parameters, pre-flight refusal, arming, the
+setpoint stream and the vehicle's response, the gripper, the autopilots' timeouts, stale
+telemetry, signing, and the sim-vehicle command."""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+
+from controller.types import Command, VehicleState
+from controller.vec3 import cross
+from vehicles.mavlink_backend import MavlinkConfig, MavlinkVehicle, VehicleError
+from vehicles.mavlink_link import LinkError, MavlinkLink, mavlink, parse_signing_key, parse_url
+from vehicles.mavlink_preflight import PreflightError, PreflightLimits
+from vehicles.sim_autopilot import parse_setpoint
+from vehicles.sim_vehicle import SimVehicleConfig, SimVehicleServer
+from vehicles.sim_world import SimObject
+
+MASS = 1.442 + 0.35  # quadrotor + empty gripper (the default VehicleParams)
+LENGTH = 0.35
+G = 9.81
+SPEED = 4.0  # the sim vehicle runs at 4x real time; the loop paces on the vehicle's clock
+AUTOPILOTS = ["ardupilot", "px4"]
+REPO = Path(__file__).resolve().parents[1]
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(autouse=True)
+def no_leftover_threads() -> Iterator[None]:
+    yield
+    deadline = time.monotonic() + 3.0
+    names = ("sim-vehicle", "mavlink-reader", "mavlink-heartbeat")
+    while time.monotonic() < deadline:
+        alive = [t.name for t in threading.enumerate() if t.name in names]
+        if not alive:
+            return
+        time.sleep(0.05)
+    pytest.fail(f"threads left running: {alive}")
+
+
+@pytest.fixture
+def sim() -> Iterator[Callable[..., tuple[SimVehicleServer, int]]]:
+    servers: list[SimVehicleServer] = []
+
+    def make(autopilot: str = "ardupilot", key: bytes | None = None, **kw: object) -> tuple[SimVehicleServer, int]:
+        port = free_port()
+        kw.setdefault("speed", SPEED)
+        srv = SimVehicleServer(f"udpin:127.0.0.1:{port}", SimVehicleConfig(autopilot=autopilot, **kw), signing_key=key)
+        servers.append(srv.start())
+        return srv, port
+
+    yield make
+    for srv in servers:
+        srv.stop()
+
+
+@pytest.fixture
+def connect() -> Iterator[Callable[..., MavlinkVehicle]]:
+    vehicles: list[MavlinkVehicle] = []
+
+    def make(port: int, **kw: object) -> MavlinkVehicle:
+        kw.setdefault("connect_timeout_s", 5.0)
+        v = MavlinkVehicle.connect(MavlinkConfig(f"udpout:127.0.0.1:{port}", mass_cal_kg=MASS, link_length_m=LENGTH,
+                                                 **kw))  # fmt: skip
+        vehicles.append(v)
+        return v
+
+    yield make
+    for v in vehicles:
+        v.close()
+
+
+def wait_for(predicate: Callable[[], bool], timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return predicate()
+
+
+def altitude_hold(z_target: float) -> Callable[[float, VehicleState], Command]:
+    """Level, hold altitude: enough of a controller to get the vehicle into the air."""
+
+    def law(_t: float, s: VehicleState) -> Command:
+        r = s.thrust_dir
+        acc = 2.5 * (z_target - s.quad_pos[2]) - 2.5 * s.quad_vel[2]
+        rate = cross(r, (0.0, 0.0, 1.0))
+        return Command(MASS * (G + acc) / max(r[2], 0.5), (4.0 * rate[0], 4.0 * rate[1], 0.0))
+
+    return law
+
+
+def fly(v: MavlinkVehicle, seconds: float, law: Callable[[float, VehicleState], Command], rate_hz: float = 50.0) -> int:
+    """Run ``law`` for ``seconds`` of vehicle time at ``rate_hz`` (vehicle clock); returns ticks."""
+    end = v.time + seconds
+    next_t = v.time
+    ticks = 0
+    while (now := v.time) < end:
+        v.apply(law(now, v.sample().state))
+        ticks += 1
+        next_t += 1.0 / rate_hz
+        pause = (next_t - v.time) / v.time_scale
+        if pause > 0:
+            time.sleep(pause)
+    return ticks
+
+
+def take_off(v: MavlinkVehicle, z: float = 1.0, seconds: float = 4.0) -> None:
+    hover = Command(0.0, (0.0, 0.0, 0.0))
+    v.enter_control_mode(hover)
+    v.arm()
+    fly(v, seconds, altitude_hold(z))
+
+
+def yaw_of(s: VehicleState) -> float:
+    return math.atan2(s.attitude[1][0], s.attitude[0][0])
+
+
+# -- pure pieces --------------------------------------------------------------------------------
+def test_urls_and_signing_keys() -> None:
+    assert parse_url("udpout://127.0.0.1:14540").device == "udpout:127.0.0.1:14540"
+    assert parse_url("udpin:0.0.0.0:14550").listens
+    assert parse_url("tcp:127.0.0.1:5760").device == "tcp:127.0.0.1:5760"
+    serial = parse_url("/dev/ttyUSB0:57600")
+    assert (serial.device, serial.baud) == ("/dev/ttyUSB0", 57600)
+    assert parse_url("serial:///dev/ttyACM0").baud == 57600
+    for bad in ("", "udp:", "udpin:host", "http://x:1", "udpout:127.0.0.1:99999"):
+        with pytest.raises(LinkError, match="expected"):
+            parse_url(bad)
+    hex_key = "ab" * 32
+    assert parse_signing_key(hex_key) == bytes.fromhex(hex_key)
+    import hashlib
+
+    assert parse_signing_key("my passphrase") == hashlib.sha256(b"my passphrase").digest()
+    with pytest.raises(LinkError):
+        parse_signing_key("  ")
+
+
+def test_setpoint_ignore_rules() -> None:
+    q1 = (1.0, 0.0, 0.0, 0.0)
+    assert parse_setpoint(0.0, 128, q1, (0.1, 0.2, 0.3), 0.5) is not None
+    assert parse_setpoint(0.0, 128 | 64, q1, (0.1, 0.2, 0.3), 0.5) is None  # throttle ignored
+    assert parse_setpoint(0.0, 128 | 1, q1, (0.1, 0.2, 0.3), 0.5) is None  # partial rate mask
+    assert parse_setpoint(0.0, 128 | 7, q1, (0.1, 0.2, 0.3), 0.5) is None  # nothing to fly
+    assert parse_setpoint(0.0, 7, (0.9, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5) is None  # non-unit q
+    sp = parse_setpoint(0.0, 7, q1, (0.1, 0.2, 0.3), 0.5)
+    assert sp is not None and sp.rates_frd == (0.0, 0.0, 0.0) and sp.attitude_ned_frd == q1
+
+
+# -- connection and parameters ------------------------------------------------------------------
+@pytest.mark.parametrize("autopilot", AUTOPILOTS)
+def test_connect_reads_autopilot_calibration_and_params(sim, connect, autopilot: str) -> None:
+    srv, port = sim(autopilot)
+    v = connect(port)
+    assert v.autopilot == autopilot
+    assert v.calibration is not None and v.calibration.hover_norm == pytest.approx(0.36, abs=1e-6)
+    assert wait_for(lambda: v.health().state_age_s is not None, 2.0)
+    assert v.preflight().ok, v.preflight().errors
+    if autopilot == "ardupilot":
+        assert v.read_param("GUID_OPTIONS") == 8
+        assert v.set_param("GUID_TIMEOUT", 1.5) == pytest.approx(1.5)
+        assert srv.params["GUID_TIMEOUT"] == pytest.approx(1.5)
+    else:  # integer parameters travel byte-wise encoded on PX4
+        assert v.read_param("COM_OBL_RC_ACT") == 4
+        assert v.set_param("COM_OBL_RC_ACT", 5) == 5
+        assert srv.params["COM_OBL_RC_ACT"] == 5
+    assert v.read_params(["NO_SUCH_PARAM"], timeout=0.2) == {}
+
+
+def test_no_vehicle_is_a_one_line_error(connect) -> None:
+    with pytest.raises(LinkError, match="no heartbeat"):
+        connect(free_port(), connect_timeout_s=0.5)
+
+
+def test_stock_params_refuse_arming_with_the_reason_until_configured(sim, connect) -> None:
+    srv, port = sim("ardupilot", stock_params=True)
+    v = connect(port)
+    assert wait_for(lambda: v.health().state_age_s is not None, 2.0)
+    v.enter_control_mode(Command(0.0, (0.0, 0.0, 0.0)))
+    with pytest.raises(PreflightError) as err:
+        v.arm()
+    message = str(err.value)
+    assert "\n" not in message and "GUID_OPTIONS = 0: bit 3 (value 8) is not set" in message
+    assert any("ATC_ANGLE_BOOST" in e for e in err.value.report.errors)
+    assert not srv.armed
+    done = v.configure()
+    assert "GUID_OPTIONS = 8" in done and "ATC_ANGLE_BOOST = 0" in done
+    v.arm()
+    assert wait_for(lambda: srv.armed, 1.0)
+
+
+def test_thrust_margin_and_geofence_refuse_arming(sim, connect) -> None:
+    _srv, port = sim("px4")
+    v = connect(port)
+    assert wait_for(lambda: v.health().state_age_s is not None, 2.0)
+    heavy = PreflightLimits(heaviest_total_mass_kg=4.0, max_hover_fraction=0.7)
+    with pytest.raises(PreflightError, match="thrust margin"):
+        v.arm(heavy)
+    fence = PreflightLimits(geofence_min_enu=(1.0, 1.0, 0.0), geofence_max_enu=(3.0, 3.0, 2.0))
+    with pytest.raises(PreflightError, match="outside the geofence"):
+        v.arm(fence)
+
+
+def test_px4_offboard_needs_the_stream_first(sim, connect) -> None:
+    srv, port = sim("px4")
+    v = connect(port)
+    with pytest.raises(VehicleError, match="temporarily rejected"):
+        v.set_mode("OFFBOARD")
+    v.enter_control_mode(Command(0.0, (0.0, 0.0, 0.0)))
+    assert srv.mode == "OFFBOARD"
+
+
+# -- flying -------------------------------------------------------------------------------------
+@pytest.mark.slow
+@pytest.mark.parametrize("autopilot", AUTOPILOTS)
+def test_hover_thrust_holds_altitude_and_a_rate_command_turns(sim, connect, autopilot: str) -> None:
+    srv, port = sim(autopilot)
+    v = connect(port)
+    take_off(v, 1.0, 4.0)
+    s0 = v.sample().state
+    assert s0.quad_pos[2] == pytest.approx(1.0, abs=0.1) and srv.airborne
+    # open loop: exactly the hover thrust and no rate -> no vertical acceleration
+    fly(v, 1.0, lambda _t, _s: Command(MASS * G, (0.0, 0.0, 0.0)))
+    s1 = v.sample().state
+    assert abs(s1.quad_vel[2] - s0.quad_vel[2]) < 0.1
+    assert abs(s1.quad_pos[2] - s0.quad_pos[2]) < 0.15
+    # a world yaw rate of 0.5 rad/s for 1 s turns the vehicle by 0.5 rad
+    yaw0 = yaw_of(s1)
+    fly(v, 1.0, lambda _t, _s: Command(MASS * G, (0.0, 0.0, 0.5)))
+    turned = math.remainder(yaw_of(v.sample().state) - yaw0, 2 * math.pi)
+    assert turned == pytest.approx(0.5, abs=0.08)
+    # the load hangs along the thrust axis (locked joint)
+    s = v.sample().state
+    assert s.link_dir == pytest.approx(s.thrust_dir, abs=1e-6)
+
+
+@pytest.mark.slow
+def test_climb_rate_semantics_without_guid_options_bit_3(sim, connect) -> None:
+    """Why the check exists: with GUID_OPTIONS = 0 ArduPilot reads 0.5 as 'hold' and 0.6 as
+    'climb at 0.5 m/s', whatever the weight."""
+    srv, port = sim("ardupilot")
+    v = connect(port)
+    take_off(v, 1.0, 4.0)
+    v.set_param("GUID_OPTIONS", 0)  # read live by the autopilot
+
+    def raw(thrust: float) -> Callable[[float, VehicleState], Command]:
+        return lambda _t, _s: Command(v.calibration.to_newtons(thrust), (0.0, 0.0, 0.0))
+
+    fly(v, 1.5, raw(0.6))
+    assert v.sample().state.quad_vel[2] == pytest.approx(0.5, abs=0.1)
+    fly(v, 1.5, raw(0.5))
+    assert v.sample().state.quad_vel[2] == pytest.approx(0.0, abs=0.1)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("autopilot", AUTOPILOTS)
+def test_killing_the_stream_triggers_the_autopilot_timeout(sim, connect, autopilot: str) -> None:
+    srv, port = sim(autopilot)
+    v = connect(port)
+    timeout_param = "GUID_TIMEOUT" if autopilot == "ardupilot" else "COM_OF_LOSS_T"
+    v.set_param(timeout_param, 1.0)
+    take_off(v, 1.0, 3.0)
+    assert not any(e.kind == "setpoint_timeout" for e in srv.events)
+    v.close()  # the runner dies: no setpoints, no heartbeats
+    assert wait_for(lambda: any(e.kind == "setpoint_timeout" for e in srv.events), 3.0 / SPEED + 2.0)
+    last_setpoint = srv.autopilot.setpoint.time
+    fired = next(e for e in srv.events if e.kind == "setpoint_timeout")
+    assert 1.0 <= fired.time - last_setpoint <= 1.0 + 0.05
+    if autopilot == "ardupilot":  # levels, holds altitude, stays armed and in mode
+        assert srv.mode == "GUIDED_NOGPS" and srv.armed
+        time.sleep(1.0 / SPEED)
+        s = srv.state()
+        assert abs(s.quad_vel[2]) < 0.3 and s.thrust_dir[2] > 0.99
+        # then the GCS failsafe (no heartbeats for FS_GCS_TIMEOUT) lands
+        assert wait_for(lambda: srv.mode == "LAND", 6.0 / SPEED + 2.0)
+    else:  # COM_OBL_RC_ACT = 4: land
+        assert srv.mode == "AUTO_LAND"
+    assert wait_for(lambda: not srv.armed, 8.0 / SPEED + 3.0), srv.events[-3:]
+    assert any(e.kind == "touchdown" for e in srv.events) and not srv.crashed
+
+
+@pytest.mark.slow
+def test_stalled_telemetry_makes_the_state_stale(sim, connect) -> None:
+    srv, port = sim("ardupilot")
+    v = connect(port)
+    take_off(v, 1.0, 2.0)
+    assert not v.sample().stale
+    srv.stall_telemetry(2.0)  # 0.5 s of wall time at 4x
+    time.sleep(0.35)
+    s = v.sample()
+    assert s.stale and s.age_s > v.config.max_state_age_s
+    assert v.health().heartbeat_age_s is not None and v.health().heartbeat_age_s < 1.5
+    assert wait_for(lambda: not v.sample().stale, 2.0)
+
+
+@pytest.mark.slow
+def test_failsafe_land_stops_the_stream_and_lands(sim, connect) -> None:
+    srv, port = sim("px4")
+    v = connect(port)
+    take_off(v, 1.0, 3.0)
+    account = v.failsafe("land")
+    assert "land commanded" in account and not v.streaming
+    sent = len(v.sent_setpoints)
+    v.apply(Command(MASS * G, (0.0, 0.0, 0.0)))
+    assert len(v.sent_setpoints) == sent  # latched off
+    assert srv.mode == "AUTO_LAND"
+    assert wait_for(lambda: not srv.armed, 10.0 / SPEED + 3.0)
+    assert not srv.crashed
+
+
+def test_pilot_takeover_is_reported(sim, connect) -> None:
+    srv, port = sim("ardupilot")
+    v = connect(port)
+    v.enter_control_mode(Command(0.0, (0.0, 0.0, 0.0)))
+    assert wait_for(lambda: v.mode == "GUIDED_NOGPS", 2.0)
+    pilot = MavlinkLink(f"udpout:127.0.0.1:{port}", system_id=254)
+    try:
+        pilot.send(pilot.mav.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 5, 0, 0, 0, 0, 0))
+        assert wait_for(lambda: v.health().takeover is not None, 2.0)
+    finally:
+        pilot.close()
+    assert "LOITER" in v.health().takeover
+
+
+# -- gripper ------------------------------------------------------------------------------------
+def test_gripper_ack_and_reported_state(sim, connect) -> None:
+    srv, port = sim("ardupilot", objects=(SimObject("box", 0.2, (0.0, 0.0, 0.0)),))
+    v = connect(port)
+    assert wait_for(lambda: v.gripper_state is not None, 2.0)
+    assert v.gripper_state == 0
+    assert v.grasp() is True  # the tip rests on the box
+    assert v.gripper_state == 3
+    assert srv.plant.plant.vehicle.load_mass == pytest.approx(0.35 + 0.2)
+    assert v.release() is True and v.gripper_state == 0
+    assert srv.plant.plant.vehicle.load_mass == pytest.approx(0.35)
+
+
+def test_grasp_of_nothing_is_acked_but_reported_empty(sim, connect) -> None:
+    srv, port = sim("px4", objects=(SimObject("box", 0.2, (1.0, 0.0, 0.0)),))
+    v = connect(port)
+    assert wait_for(lambda: v.gripper_state is not None, 2.0)
+    assert v.grasp() is False
+    assert v.gripper_state == 2
+    assert any(e.kind == "grasp_missed" for e in srv.events)
+
+
+# -- signing ------------------------------------------------------------------------------------
+def test_signed_link_rejects_unsigned_commands(sim, connect) -> None:
+    key = parse_signing_key("correct horse battery staple")
+    srv, port = sim("ardupilot", key=key)
+    v = connect(port, signing_key=key)
+    assert v.read_param("GUID_OPTIONS") == 8
+    intruder = MavlinkLink(f"udpout:127.0.0.1:{port}")
+    try:
+        arm = intruder.mav.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 21196, 0, 0, 0, 0, 0)
+        for _ in range(3):
+            intruder.send(arm)
+        assert wait_for(lambda: srv.link.stats.rejected_signature >= 3, 2.0)
+        acks = []
+        deadline = time.monotonic() + 0.5
+        while time.monotonic() < deadline:
+            m = intruder.recv(0.05)
+            if m is not None and m.get_type() == "COMMAND_ACK":
+                acks.append(m)
+        assert not acks and not srv.armed
+    finally:
+        intruder.close()
+    # the backend refuses the vehicle's traffic when its key is wrong
+    with pytest.raises(LinkError, match="no heartbeat"):
+        connect(port, signing_key=parse_signing_key("wrong key"), connect_timeout_s=1.0)
+
+
+# -- timing -------------------------------------------------------------------------------------
+@pytest.mark.slow
+def test_loop_rate_latency_and_jitter_over_loopback(sim, connect, capsys) -> None:
+    """Real time: a 100 Hz stream for 2 s; latency from send to the vehicle's applying tick."""
+    srv, port = sim("ardupilot", speed=1.0)
+    v = connect(port, rate_hz=100.0)
+    v.enter_control_mode(Command(0.0, (0.0, 0.0, 0.0)))
+    start = time.monotonic()
+    ticks = fly(v, 2.0, lambda _t, _s: Command(0.0, (0.0, 0.0, 0.0)), rate_hz=100.0)
+    elapsed = time.monotonic() - start
+    applied = {r.seq: r for r in list(srv.setpoints)}
+    sent = [(seq, t) for seq, t in list(v.sent_setpoints) if t >= start]
+    latencies = [applied[seq].host_apply - t for seq, t in sent if seq in applied and applied[seq].host_apply >= t]
+    gaps = [b - a for (_, a), (_, b) in zip(sent, sent[1:], strict=False)]
+    rate = ticks / elapsed
+    lat_ms = sorted(1e3 * x for x in latencies)
+    jitter_ms = 1e3 * statistics.pstdev(gaps)
+    with capsys.disabled():
+        print(f"\n  loop {rate:.1f} Hz; latency median {statistics.median(lat_ms):.2f} ms, "
+              f"p95 {lat_ms[int(0.95 * len(lat_ms))]:.2f} ms, max {lat_ms[-1]:.2f} ms; "
+              f"send-interval jitter {jitter_ms:.2f} ms (std)")  # fmt: skip
+    assert rate > 85.0
+    assert len(latencies) > 0.9 * len(sent)
+    assert statistics.median(lat_ms) < 10.0
+
+
+# -- the command ----------------------------------------------------------------------------------
+def test_sim_vehicle_command_serves_and_stops_cleanly(connect) -> None:
+    port = free_port()
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    cmd = [sys.executable, "-m", "mission.mavlink_cli", "sim-vehicle", "--listen", f"udpin:127.0.0.1:{port}",
+           "--autopilot", "px4", "--speed", "2", "--duration", "60", "--quiet"]  # fmt: skip
+    proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        v = connect(port)
+        assert v.autopilot == "px4" and v.mode == "POSCTL"
+        v.close()
+    finally:
+        proc.terminate()
+        out, err = proc.communicate(timeout=10)
+    assert proc.returncode == 0, err
+    assert "sim vehicle: px4 on udpin:127.0.0.1" in out and "Traceback" not in err
+
+
+def test_sim_vehicle_command_bad_url_is_one_line() -> None:
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    cmd = [sys.executable, "-m", "mission.mavlink_cli", "sim-vehicle", "--listen", "nowhere", "--autopilot", "px4"]
+    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "expected udpin:HOST:PORT" in proc.stderr
