@@ -11,9 +11,10 @@ from __future__ import annotations
 import csv
 import os
 from collections.abc import Iterable, Mapping, Sequence
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 from logs import channels as ch
 from logs.encoding import encode_json
@@ -80,31 +81,36 @@ def export_csv(log: LogReader, out_dir: str | os.PathLike[str],
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise LogError(out, f"cannot create the output directory: {exc.strerror or exc}") from None
-    files = []
-    for topic in wanted:
-        spec = ch.CHANNELS[topic]
-        path = out / f"{spec.file_stem}.csv"
-        try:
-            with open(path, "w", newline="", encoding="utf-8") as f:
-                w = csv.writer(f, lineterminator="\n")
-                if spec.free_form:
-                    rows = [flatten(m.record) if isinstance(m.record, Mapping) else {"value": m.record}
-                            for m in log.messages([topic])]
-                    header: list[str] = []
-                    for r in rows:
-                        header.extend(k for k in r if k not in header)
-                    if header:
-                        w.writerow(header)
-                    for r in rows:
-                        w.writerow([r.get(k) for k in header])
-                    n = len(rows)
-                else:
-                    w.writerow(spec.columns)
-                    n = 0
-                    for m in log.messages([topic]):
-                        w.writerow(row_of(spec, m.record))
-                        n += 1
-        except OSError as exc:
-            raise LogError(path, f"cannot write: {exc.strerror or exc}") from None
-        files.append(ExportedFile(topic, path, n))
-    return files
+    paths = {t: out / f"{ch.CHANNELS[t].file_stem}.csv" for t in wanted}
+    rows = dict.fromkeys(wanted, 0)
+    free_form: dict[str, list[dict[str, Any]]] = {t: [] for t in wanted if ch.CHANNELS[t].free_form}
+    with ExitStack() as stack:
+        writers = {}
+        for topic in wanted:
+            spec = ch.CHANNELS[topic]
+            f = stack.enter_context(_open(paths[topic]))
+            writers[topic] = csv.writer(f, lineterminator="\n")
+            if not spec.free_form:
+                writers[topic].writerow(spec.columns)
+        for topic, _, record in log.messages(wanted):  # one pass over the file
+            if topic in free_form:
+                free_form[topic].append(flatten(record) if isinstance(record, Mapping) else {"value": record})
+            else:
+                writers[topic].writerow(row_of(ch.CHANNELS[topic], record))
+            rows[topic] += 1
+        for topic, records in free_form.items():
+            header: list[str] = []
+            for r in records:
+                header.extend(k for k in r if k not in header)
+            if header:
+                writers[topic].writerow(header)
+            for r in records:
+                writers[topic].writerow([r.get(k) for k in header])
+    return [ExportedFile(t, paths[t], rows[t]) for t in wanted]
+
+
+def _open(path: Path) -> TextIO:
+    try:
+        return open(path, "w", newline="", encoding="utf-8")
+    except OSError as exc:
+        raise LogError(path, f"cannot write: {exc.strerror or exc}") from None

@@ -69,6 +69,11 @@ def _shade_phases(ax: Any, report: RunReport, label: bool = True) -> None:
         ax.axvline(g.start, color="tab:red", lw=0.8, ls="--", zorder=2)
 
 
+def _legend(ax: Any, **options: Any) -> None:
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(**options)
+
+
 def _mark_points(log: LogReader, report: RunReport, state: Series) -> list[tuple[str, str, np.ndarray]]:
     """(kind, label, position) of the pick and drop points: the mission's markers when given,
     and the load's position at each successful grasp and each release."""
@@ -142,7 +147,7 @@ def write_plots(log: LogReader, out_dir: str | os.PathLike[str]) -> list[Path]:
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
-    ax.legend(loc="upper left", fontsize=8)
+    _legend(ax, loc="upper left", fontsize=8)
     save(fig, "path_3d.png")
 
     # position error
@@ -152,7 +157,7 @@ def write_plots(log: LogReader, out_dir: str | os.PathLike[str]) -> list[Path]:
         ax.plot(internals.t, internals.fields["pos_err"], color="tab:blue", lw=1.0, label="|P - P*|")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("position error |P - P*| [m]")
-    ax.legend(loc="upper right", fontsize=8)
+    _legend(ax, loc="upper right", fontsize=8)
     save(fig, "position_error.png")
 
     # link error
@@ -185,8 +190,7 @@ def write_plots(log: LogReader, out_dir: str | os.PathLike[str]) -> list[Path]:
     a3.set_ylabel("link torque [N m]")
     a3.set_xlabel("t [s]")
     for a in (a1, a2, a3):
-        if a.get_legend_handles_labels()[0]:
-            a.legend(loc="upper right", fontsize=7, ncol=2)
+        _legend(a, loc="upper right", fontsize=7, ncol=2)
     save(fig, "commands.png")
 
     # disturbance estimate

@@ -50,8 +50,9 @@ class SceneMarker:
 
 @dataclass
 class PathTrail:
-    """Points at least ``spacing`` apart; when more than ``max_points`` accumulate, every other one is
-    dropped and the spacing doubles, so a long run keeps a bounded, evenly thinned path."""
+    """Points at least ``spacing`` apart, rounded to the millimetre (they are only drawn); when more
+    than ``max_points`` accumulate, every other one is dropped and the spacing doubles, so a long
+    run keeps a bounded, evenly thinned path."""
 
     spacing: float = 0.02
     max_points: int = 1000
@@ -64,7 +65,7 @@ class PathTrail:
             last = self.points[-1]
             if math.dist(last, p) < self.spacing:
                 return
-        self.points.append((p[0], p[1], p[2]))
+        self.points.append((round(p[0], 3), round(p[1], 3), round(p[2], 3)))
         if len(self.points) > self.max_points:
             self.points = self.points[::2]
             self.spacing *= 2.0

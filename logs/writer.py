@@ -84,6 +84,7 @@ class LogWriter:
     shown in the 3D view (grasps and releases add their own); ``flush_interval_s``: the longest wall
     time between flushes; ``scene_rate_hz``: the rate of log time at which ``/tf`` and ``/scene`` are
     derived; ``clock``: the wall clock for the flush interval (injectable for tests).
+    One writer belongs to one thread (no locking).
     """
 
     def __init__(
@@ -115,23 +116,27 @@ class LogWriter:
             self._file = open(self.path, "wb")
         except OSError as exc:
             raise LogError(path, f"cannot write: {exc.strerror or exc}") from None
-        self._mcap = McapWriter(self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression])
-        self._mcap.start(profile="", library=LIBRARY)
-        for name, record in metadata.items():
-            self._mcap.add_metadata(name, dict(record))
-        for a in attachments:
-            self._mcap.add_attachment(create_time=0, log_time=0, name=a.name, media_type=a.media_type, data=a.data)
-        self._channel_ids: dict[str, int] = {}
-        self._specs: dict[str, ch.Channel] = {}
-        self._register_channels()
-        self._sequence: dict[int, int] = dict.fromkeys(self._channel_ids.values(), 0)
-        self._checked: set[str] = set()
-        self._scene = SceneDeriver(scene_rate_hz, markers=markers)
-        self._clock = clock
-        self._flush_interval = flush_interval_s
-        self._last_ns = 0
-        self._closed = False
-        self.flush()
+        try:
+            self._mcap = McapWriter(self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression])
+            self._mcap.start(profile="", library=LIBRARY)
+            for name, record in metadata.items():
+                self._mcap.add_metadata(name, dict(record))
+            for a in attachments:
+                self._mcap.add_attachment(create_time=0, log_time=0, name=a.name, media_type=a.media_type,
+                                          data=a.data)
+            self._channel_ids: dict[str, int] = {}
+            self._register_channels()
+            self._sequence: dict[int, int] = dict.fromkeys(self._channel_ids.values(), 0)
+            self._checked: set[str] = set()
+            self._scene = SceneDeriver(scene_rate_hz, markers=markers)
+            self._clock = clock
+            self._flush_interval = flush_interval_s
+            self._last_ns = 0
+            self._closed = False
+            self.flush()
+        except BaseException:
+            self._file.close()
+            raise
 
     def _register_channels(self) -> None:
         """Registers every schema and channel. The mcap writer puts them in the first chunk (and the
@@ -192,8 +197,12 @@ class LogWriter:
         self.flush()
 
     def flush(self) -> None:
-        """Writes the open chunk and everything buffered to the file (no fsync)."""
-        self._mcap.flush()
+        """Writes the open chunk and everything buffered to the file (no fsync: the data survives a
+        killed process, not a power loss)."""
+        try:
+            self._mcap.flush()
+        except OSError as exc:
+            raise LogError(self.path, f"cannot write: {exc.strerror or exc}") from None
         self._last_flush = self._clock()
 
     def close(self, summary: Mapping[str, Any] | None = None, *, t: float | None = None) -> None:
@@ -201,15 +210,17 @@ class LogWriter:
         final scene and the index, and closes the file. Closing twice does nothing."""
         if self._closed:
             return
+        if summary is not None and not isinstance(summary, Mapping):
+            raise TypeError(f"the summary must be a JSON object (a mapping), got {type(summary).__name__}")
         try:
             ns = self._last_ns if t is None else to_ns(t)
             if summary is not None:
-                if not isinstance(summary, Mapping):
-                    raise TypeError(f"the summary must be a JSON object (a mapping), got {type(summary).__name__}")
                 self._add_encoded(ch.SUMMARY, ns, encode(summary))
             for topic, derived_ns, message in self._scene.final(ns):
                 self._add_encoded(topic, derived_ns, encode(message))
             self._mcap.finish()
+        except OSError as exc:
+            raise LogError(self.path, f"cannot write: {exc.strerror or exc}") from None
         finally:
             self._closed = True
             self._file.close()

@@ -20,15 +20,17 @@ from logs.synthetic import tick_records
 
 DT = 0.005
 FLUSH_INTERVAL = 1.0
+KILL_AT = 4.5  # log time [s]; not a multiple of the flush interval
 
 # Writes control ticks paced by sleeping DT after each (so log time never runs ahead of wall
-# time), and after each tick appends its index to a progress file (unbuffered).
+# time), and after each tick appends its index to a progress file (unbuffered). The chunks are
+# made too large to fill up, so only the time-based flush writes data out.
 WRITER = f"""
 import os, sys, time
 from logs import channels as ch
 from logs.synthetic import tick_records
 from logs.writer import LogAttachment, LogWriter
-log = LogWriter(sys.argv[1], flush_interval_s={FLUSH_INTERVAL},
+log = LogWriter(sys.argv[1], flush_interval_s={FLUSH_INTERVAL}, chunk_size=1 << 30,
                 attachments=[LogAttachment("mission.yaml", b"name: killed\\n")])
 progress = os.open(sys.argv[2], os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
 log.event(0.0, {{"kind": "phase", "phase": "takeoff"}})
@@ -60,7 +62,7 @@ def test_sigkill_mid_run_then_recover(tmp_path: Path) -> None:
     try:
         give_up = time.monotonic() + 120.0
         while time.monotonic() < give_up and proc.poll() is None:
-            if progress.exists() and last_index(progress) * DT >= 3.3:
+            if progress.exists() and last_index(progress) * DT >= KILL_AT:
                 break
             time.sleep(0.05)
         assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
@@ -74,7 +76,7 @@ def test_sigkill_mid_run_then_recover(tmp_path: Path) -> None:
             proc.stderr.close()
     assert proc.returncode == -signal.SIGKILL
     written = last_index(progress)
-    assert written * DT >= 3.3
+    assert written * DT >= KILL_AT
 
     with pytest.raises(LogError, match="truncated"):
         LogReader(log_path)

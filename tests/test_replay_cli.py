@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import warnings
 from pathlib import Path
 
 import pytest
@@ -13,6 +14,7 @@ import pytest
 from logs import channels as ch
 from logs.reader import LogReader
 from logs.synthetic import write_synthetic_log
+from logs.writer import LogWriter
 from mission.replay_cli import add_replay_parser
 
 PNGS = ["path_3d.png", "position_error.png", "link_error.png", "commands.png", "disturbance.png", "mass.png"]
@@ -116,3 +118,18 @@ def test_user_errors_are_one_line_without_traceback(
     assert captured.err.startswith("aeromanip: error: ")
     assert captured.err.count("\n") == 1
     assert "Traceback" not in captured.err
+
+
+def test_a_log_killed_before_its_first_tick_still_works(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path, snap, fixed = tmp_path / "live.mcap", tmp_path / "snap.mcap", tmp_path / "fixed.mcap"
+    writer = LogWriter(path)
+    snap.write_bytes(path.read_bytes())  # what a kill right after opening leaves
+    writer.close()
+    assert run(["recover", str(snap), str(fixed)]) == 0
+    assert run(["info", str(fixed)]) == 0
+    assert "(no phase events)" in capsys.readouterr().out
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert run(["plot", str(fixed), "--out", str(tmp_path / "p")]) == 0
+    assert run(["export", str(fixed), "--out", str(tmp_path / "e")]) == 0
+    assert (tmp_path / "e" / "vehicle_state.csv").read_text().startswith("t,quad_pos_x,")
