@@ -160,17 +160,20 @@ def write_plots(log: LogReader, out_dir: str | os.PathLike[str]) -> list[Path]:
     _legend(ax, loc="upper right", fontsize=8)
     save(fig, "position_error.png")
 
-    # link error
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 5), sharex=True, layout="constrained")
-    _shade_phases(a1, report)
-    _shade_phases(a2, report, label=False)
-    if len(internals):
-        a1.plot(internals.t, internals.fields["link_err"], color="tab:blue", lw=1.0)
-        a2.plot(internals.t, np.linalg.norm(internals.fields["link_rate_err"], axis=1), color="tab:orange", lw=1.0)
-    a1.set_ylabel("link error 1 - n.n_d")
-    a2.set_ylabel("|link rate error| [rad/s]")
-    a2.set_xlabel("t [s]")
-    save(fig, "link_error.png")
+    def time_panels(name: str, panels: list[tuple[str, str, str]]) -> None:
+        """A figure of internals fields over time, one panel per (field, y label, colour)."""
+        fig, axes = plt.subplots(len(panels), 1, figsize=(9, 2.5 * len(panels)), sharex=True, layout="constrained")
+        for i, (ax, (field, ylabel, color)) in enumerate(zip(axes, panels, strict=True)):
+            _shade_phases(ax, report, label=i == 0)
+            if len(internals):
+                y = internals.fields[field]
+                ax.plot(internals.t, np.linalg.norm(y, axis=1) if y.ndim == 2 else y, color=color, lw=1.0)
+            ax.set_ylabel(ylabel)
+        axes[-1].set_xlabel("t [s]")
+        save(fig, name)
+
+    time_panels("link_error.png", [("link_err", "link error 1 - n.n_d", "tab:blue"),
+                                   ("link_rate_err", "|link rate error| [rad/s]", "tab:orange")])
 
     # commands
     fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(9, 7), sharex=True, layout="constrained")
@@ -193,17 +196,8 @@ def write_plots(log: LogReader, out_dir: str | os.PathLike[str]) -> list[Path]:
         _legend(a, loc="upper right", fontsize=7, ncol=2)
     save(fig, "commands.png")
 
-    # disturbance estimate
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 5), sharex=True, layout="constrained")
-    _shade_phases(a1, report)
-    _shade_phases(a2, report, label=False)
-    if len(internals):
-        a1.plot(internals.t, internals.fields["dist_est"], color="tab:blue", lw=1.0)
-        a2.plot(internals.t, internals.fields["dist_est_rate"], color="tab:orange", lw=1.0)
-    a1.set_ylabel("disturbance estimate b_hat [N]")
-    a2.set_ylabel("b_hat' [N/s]")
-    a2.set_xlabel("t [s]")
-    save(fig, "disturbance.png")
+    time_panels("disturbance.png", [("dist_est", "disturbance estimate b_hat [N]", "tab:blue"),
+                                    ("dist_est_rate", "b_hat' [N/s]", "tab:orange")])
 
     # mass parameter
     fig, ax = plt.subplots(figsize=(9, 3.5), layout="constrained")
