@@ -135,7 +135,7 @@ def _copy(fin: io.BufferedReader, size: int, fout: io.BufferedWriter) -> Recover
         if end > size:
             reason = f"record at byte {pos} cut off ({end - size} bytes missing)"
             break
-        if opcode == 0 or opcode > 0x0F:
+        if opcode == 0 or 0x0F < opcode < 0x80:  # 0x80.. are private records: skipped below
             reason = f"invalid record (opcode {opcode:#x}) at byte {pos}"
             break
         if opcode == Opcode.DATA_END or opcode == Opcode.FOOTER:
