@@ -45,7 +45,7 @@ def free_port() -> int:
 def no_leftover_threads() -> Iterator[None]:
     yield
     deadline = time.monotonic() + 3.0
-    names = ("sim-vehicle", "mavlink-reader", "mavlink-heartbeat")
+    names = ("sim-vehicle", "mavlink-reader", "mavlink-heartbeat", "mavsdk-watchdog")
     while time.monotonic() < deadline:
         alive = [t.name for t in threading.enumerate() if t.name in names]
         if not alive:
@@ -437,3 +437,107 @@ def test_sim_vehicle_command_bad_url_is_one_line() -> None:
     proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=30)
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "expected udpin:HOST:PORT" in proc.stderr
+
+
+# -- the MAVSDK backend -------------------------------------------------------------------------
+def mavsdk_connect(port: int, **kw: object):
+    from vehicles.mavsdk_backend import MavsdkVehicle
+
+    kw.setdefault("connect_timeout_s", 5.0)
+    stall = kw.pop("loop_stall_s", None)
+    cfg = MavlinkConfig(f"udpout://127.0.0.1:{port}", mass_cal_kg=MASS, link_length_m=LENGTH, **kw)
+    return MavsdkVehicle.connect(cfg, loop_stall_s=stall)
+
+
+def test_mavsdk_refuses_a_signing_key() -> None:
+    with pytest.raises(VehicleError, match="cannot sign") as err:
+        mavsdk_connect(free_port(), signing_key=parse_signing_key("secret"))
+    assert "\n" not in str(err.value)
+
+
+@pytest.mark.slow
+def test_mavsdk_flies_the_px4_sim_vehicle(sim) -> None:
+    srv, port = sim("px4", objects=(SimObject("box", 0.2, (0.0, 0.0, 1.0 - LENGTH)),))
+    v = mavsdk_connect(port)
+    try:
+        assert v.autopilot == "px4" and v.mode == "POSCTL"
+        assert v.read_param("COM_OBL_RC_ACT") == 4 and v.calibration.hover_norm == pytest.approx(0.36, abs=1e-6)
+        assert v.preflight().ok
+        take_off(v, 1.0, 4.0)
+        s = v.sample().state
+        assert s.quad_pos[2] == pytest.approx(1.0, abs=0.1) and srv.mode == "OFFBOARD"
+        fly(v, 1.0, lambda _t, _s: Command(MASS * G, (0.0, 0.0, 0.0)))
+        assert abs(v.sample().state.quad_vel[2] - s.quad_vel[2]) < 0.1
+        assert v.grasp() is True and v.gripper_state == 3  # the box hangs at the tip's height
+        assert v.watchdog_reason is None
+        assert "land commanded" in v.failsafe("land")
+        assert wait_for(lambda: not srv.armed, 10.0 / SPEED + 3.0)
+    finally:
+        v.close()
+
+
+@pytest.mark.slow
+def test_mavsdk_watchdog_stops_offboard_when_the_loop_stalls(sim) -> None:
+    srv, port = sim("px4")
+    v = mavsdk_connect(port, loop_stall_s=0.2)
+    try:
+        take_off(v, 1.0, 3.0)
+        stalled_at = time.monotonic()
+        # the controller stops; MAVSDK alone would keep re-sending the last setpoint at 20 Hz
+        assert wait_for(lambda: v.watchdog_reason is not None, 1.0)
+        assert time.monotonic() - stalled_at < 0.5
+        assert "control loop stalled" in v.watchdog_reason and not v.streaming
+        assert wait_for(lambda: srv.mode == "AUTO_LOITER", 1.0)
+        assert v.health().takeover is not None
+        time.sleep(0.5)
+        s = srv.state()
+        assert srv.armed and s.quad_pos[2] > 0.5 and abs(s.quad_vel[2]) < 0.5  # holding, not falling
+    finally:
+        v.close()
+
+
+@pytest.mark.slow
+def test_mavsdk_watchdog_stops_offboard_when_the_state_stalls(sim) -> None:
+    srv, port = sim("px4")
+    v = mavsdk_connect(port)
+    try:
+        take_off(v, 1.0, 3.0)
+        srv.stall_telemetry(4.0)
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end and v.watchdog_reason is None:
+            v.apply(Command(MASS * G, (0.0, 0.0, 0.0)))  # the loop itself keeps running
+            time.sleep(0.01)
+        assert v.watchdog_reason is not None and "state stream stalled" in v.watchdog_reason
+        assert wait_for(lambda: srv.mode == "AUTO_LOITER", 1.0)
+    finally:
+        v.close()
+
+
+@pytest.mark.slow
+def test_mavsdk_loop_rate_and_latency(sim, capsys) -> None:
+    srv, port = sim("px4", speed=1.0)
+    v = mavsdk_connect(port, rate_hz=100.0)
+    try:
+        v.enter_control_mode(Command(0.0, (0.0, 0.0, 0.0)))
+        k = [0]
+
+        def unique(_t: float, _s: VehicleState) -> Command:  # a distinct thrust per tick to match
+            k[0] += 1
+            return Command(v.calibration.to_newtons(0.001 + 1e-4 * k[0]), (0.0, 0.0, 0.0))
+
+        start = time.monotonic()
+        ticks = fly(v, 2.0, unique, rate_hz=100.0)
+        elapsed = time.monotonic() - start
+        first_seen: dict[float, float] = {}
+        for r in list(srv.setpoints):
+            first_seen.setdefault(round(r.thrust, 5), r.host_apply)
+        sent = [(round(th, 5), t) for th, t in list(v.sent_setpoints) if t >= start]
+        lat_ms = sorted(1e3 * (first_seen[th] - t) for th, t in sent if th in first_seen)
+        with capsys.disabled():
+            print(f"\n  MAVSDK loop {ticks / elapsed:.1f} Hz; latency median {statistics.median(lat_ms):.2f} ms, "
+                  f"p95 {lat_ms[int(0.95 * len(lat_ms))]:.2f} ms, max {lat_ms[-1]:.2f} ms")  # fmt: skip
+        assert ticks / elapsed > 85.0 and len(lat_ms) > 0.9 * len(sent)
+        assert statistics.median(lat_ms) < 10.0
+        v.stop_stream()
+    finally:
+        v.close()

@@ -146,6 +146,65 @@ class _RateMeter:
         return (len(recent) - 1) / max(recent[-1] - recent[0], 1e-6)
 
 
+class VehicleClock:
+    """The vehicle's clock seen from the host: the latest vehicle timestamp extrapolated at the
+    observed rate (vehicle seconds per host second over the last few seconds), never
+    decreasing. Not thread-safe: the owner locks."""
+
+    def __init__(self) -> None:
+        self._samples: deque[tuple[float, float]] = deque(maxlen=400)
+        self._t0 = time.monotonic()
+        self._last = 0.0
+
+    def observe(self, host: float, vehicle_s: float) -> None:
+        self._samples.append((host, vehicle_s))
+
+    @property
+    def scale(self) -> float:
+        if len(self._samples) < 2 or self._samples[-1][0] - self._samples[0][0] <= 0.5:
+            return 1.0
+        (h0, v0), (h1, v1) = self._samples[0], self._samples[-1]
+        return (v1 - v0) / (h1 - h0)
+
+    def at(self, host: float) -> float:
+        """Vehicle time at host time ``host`` (host seconds since creation before any sample)."""
+        if not self._samples:
+            return host - self._t0
+        h1, v1 = self._samples[-1]
+        return v1 + (host - h1) * self.scale
+
+    def now(self) -> float:
+        self._last = max(self._last, self.at(time.monotonic()))
+        return self._last
+
+
+def state_from_mavlink(
+    pos_ned: Vec3,
+    vel_ned: Vec3,
+    q_ned_frd: tuple[float, float, float, float],
+    rates_frd: Vec3,
+    link_length_m: float,
+    link_n_ned: Vec3 | None = None,
+    link_w_ned: Vec3 | None = None,
+) -> VehicleState:
+    """The controller's state from MAVLink telemetry. Locked joint: the link along the thrust axis
+    (``n = r``, turning with the body); with ``link_n_ned`` (load -> quadrotor, NED) and its
+    angular velocity ``link_w_ned``, the reported link instead."""
+    quad_pos, quad_vel = ned_to_enu(pos_ned), ned_to_enu(vel_ned)
+    attitude = attitude_from_quaternion_ned_frd(q_ned_frd)
+    n: Vec3 = (attitude[0][2], attitude[1][2], attitude[2][2])
+    w = body_frd_rate_to_world(rates_frd, attitude)
+    if link_n_ned is not None:
+        n_raw = ned_to_enu(link_n_ned)
+        size = norm(n_raw)
+        if size > 0.5:
+            n = scale(1.0 / size, n_raw)
+            w = ned_to_enu(link_w_ned) if link_w_ned is not None else (0.0, 0.0, 0.0)
+    load_pos = sub(quad_pos, scale(link_length_m, n))
+    load_vel = sub(quad_vel, scale(link_length_m, cross(w, n)))
+    return VehicleState(quad_pos, quad_vel, load_pos, load_vel, attitude)
+
+
 class MavlinkVehicle:
     """A MAVLink vehicle driven through pymavlink. Create with :meth:`connect`."""
 
@@ -170,8 +229,7 @@ class MavlinkVehicle:
         self._params: dict[str, _Stamped] = {}
         self._statustext: deque[str] = deque(maxlen=20)
         self._pos_rate, self._att_rate = _RateMeter(), _RateMeter()
-        self._clock: deque[tuple[float, float]] = deque(maxlen=400)
-        self._last_time = 0.0
+        self._clock = VehicleClock()
         self.mode = "UNKNOWN"
         self.armed = False
         self._commanded_mode: str | None = None
@@ -274,7 +332,7 @@ class MavlinkVehicle:
                     self.target_system, self.target_component = src, msg.get_srcComponent()
                 if src != self.target_system:
                     return
-                self._heartbeat = _Stamped(msg, now, self._vehicle_time_locked(now))
+                self._heartbeat = _Stamped(msg, now, self._clock.at(now))
                 found = ap.autopilot_from_heartbeat(msg.autopilot) or self.autopilot
                 self.mode = ap.mode_name(found, msg.custom_mode)
                 self.armed = bool(msg.base_mode & ap.MAV_MODE_FLAG_SAFETY_ARMED)
@@ -289,8 +347,8 @@ class MavlinkVehicle:
         boot_ms = getattr(msg, "time_boot_ms", None)
         with self._cv:
             if boot_ms is not None:
-                self._clock.append((now, boot_ms / 1000.0))
-            vt = boot_ms / 1000.0 if boot_ms is not None else self._vehicle_time_locked(now)
+                self._clock.observe(now, boot_ms / 1000.0)
+            vt = boot_ms / 1000.0 if boot_ms is not None else self._clock.at(now)
             if kind == "LOCAL_POSITION_NED":
                 if self._position is None:
                     self._first_state_host = now
@@ -327,33 +385,18 @@ class MavlinkVehicle:
             self._cv.notify_all()
 
     # -- clock ---------------------------------------------------------------------------------
-    def _vehicle_time_locked(self, now: float) -> float:
-        if not self._clock:
-            return now - self._t0
-        host_last, veh_last = self._clock[-1]
-        speed = 1.0
-        host_first, veh_first = self._clock[0]
-        if host_last - host_first > 0.5:
-            speed = (veh_last - veh_first) / (host_last - host_first)
-        return veh_last + (now - host_last) * speed
-
     @property
     def time(self) -> float:
         """The vehicle's clock [s] (its time_boot_ms extrapolated at the observed rate, so a sim
         vehicle running faster than real time paces the runner), non-decreasing."""
         with self._cv:
-            t = max(self._last_time, self._vehicle_time_locked(time.monotonic()))
-            self._last_time = t
-            return t
+            return self._clock.now()
 
     @property
     def time_scale(self) -> float:
         """Vehicle seconds per host second, as observed (1 on a real vehicle)."""
         with self._cv:
-            if len(self._clock) < 2 or self._clock[-1][0] - self._clock[0][0] <= 0.5:
-                return 1.0
-            (h0, v0), (h1, v1) = self._clock[0], self._clock[-1]
-            return (v1 - v0) / (h1 - h0)
+            return self._clock.scale
 
     # -- state ---------------------------------------------------------------------------------
     def sample(self) -> StateSample:
@@ -365,24 +408,14 @@ class MavlinkVehicle:
             raise VehicleError("no state received yet (LOCAL_POSITION_NED and ATTITUDE_QUATERNION)")
         now = time.monotonic()
         p, a = pos.value, att.value
-        quad_pos = ned_to_enu((p.x, p.y, p.z))
-        quad_vel = ned_to_enu((p.vx, p.vy, p.vz))
-        attitude = attitude_from_quaternion_ned_frd((a.q1, a.q2, a.q3, a.q4))
-        rate = body_frd_rate_to_world((a.rollspeed, a.pitchspeed, a.yawspeed), attitude)
-        length = self.config.link_length_m
-        n: Vec3 = (attitude[0][2], attitude[1][2], attitude[2][2])
-        w = rate
+        n_ned = w_ned = None
         if self.config.link_message and link_n is not None:
-            n_raw = ned_to_enu((link_n.value.x, link_n.value.y, link_n.value.z))
-            size = norm(n_raw)
-            if size > 0.5:
-                n = scale(1.0 / size, n_raw)
-                w = (0.0, 0.0, 0.0)
-                if link_w is not None:
-                    w = ned_to_enu((link_w.value.x, link_w.value.y, link_w.value.z))
-        load_pos = sub(quad_pos, scale(length, n))
-        load_vel = sub(quad_vel, scale(length, cross(w, n)))
-        state = VehicleState(quad_pos, quad_vel, load_pos, load_vel, attitude)
+            n_ned = (link_n.value.x, link_n.value.y, link_n.value.z)
+            if link_w is not None:
+                w_ned = (link_w.value.x, link_w.value.y, link_w.value.z)
+        state = state_from_mavlink((p.x, p.y, p.z), (p.vx, p.vy, p.vz), (a.q1, a.q2, a.q3, a.q4),
+                                   (a.rollspeed, a.pitchspeed, a.yawspeed), self.config.link_length_m,
+                                   n_ned, w_ned)  # fmt: skip
         pos_age, att_age = now - pos.host, now - att.host
         age = max(pos_age, att_age)
         return StateSample(state, min(pos.vehicle_s, att.vehicle_s), age, pos_age, att_age,

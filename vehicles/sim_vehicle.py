@@ -127,10 +127,12 @@ class SimVehicleConfig:
 @dataclass(frozen=True)
 class SetpointRecord:
     """One SET_ATTITUDE_TARGET as the vehicle saw it: MAVLink sequence number, the sender's
-    time_boot_ms, host monotonic time of receipt and of the tick that first applied it [s]."""
+    time_boot_ms, its thrust field, host monotonic time of receipt and of the tick that first
+    applied it [s]."""
 
     seq: int
     time_boot_ms: int
+    thrust: float
     host_recv: float
     host_apply: float
 
@@ -224,7 +226,7 @@ class SimVehicleServer:
             listen, system_id=config.system_id, component_id=config.component_id, signing_key=signing_key
         )
         self.setpoints: deque[SetpointRecord] = deque(maxlen=50000)
-        self._pending: list[tuple[int, int, float]] = []
+        self._pending: list[tuple[int, int, float, float]] = []
         self._intervals: dict[str, float] = dict(_DEFAULT_INTERVALS)
         self._next_due: dict[str, float] = {}
         self._stall_until = -1.0
@@ -310,8 +312,8 @@ class SimVehicleServer:
         t = self.time
         emu = self.autopilot
         host_now = time.monotonic()
-        for seq, boot_ms, recv in self._pending:
-            self.setpoints.append(SetpointRecord(seq, boot_ms, recv, host_now))
+        for seq, boot_ms, thrust, recv in self._pending:
+            self.setpoints.append(SetpointRecord(seq, boot_ms, thrust, recv, host_now))
         self._pending.clear()
         was_armed, was_airborne = emu.armed, self.airborne
         state = self.plant.state()
@@ -380,7 +382,11 @@ class SimVehicleServer:
             return
         handler = getattr(self, f"_on_{kind.lower()}", None)
         if handler is not None:
-            handler(msg)
+            try:
+                handler(msg)
+            except (ValueError, TypeError, AttributeError, KeyError, OverflowError) as exc:
+                if self._log is not None:  # a malformed message must not stop the vehicle
+                    self._log(f"[{self.time:8.3f}] ignored a malformed {kind}: {exc}")
 
     def _on_heartbeat(self, msg: Any) -> None:
         if msg.type == mavlink.MAV_TYPE_GCS or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
@@ -395,7 +401,7 @@ class SimVehicleServer:
             msg.thrust,
         )
         if sp is not None and self.autopilot.accept_setpoint(sp):
-            self._pending.append((msg.get_seq(), msg.time_boot_ms, time.monotonic()))
+            self._pending.append((msg.get_seq(), msg.time_boot_ms, msg.thrust, time.monotonic()))
 
     def _on_set_mode(self, msg: Any) -> None:
         custom = msg.custom_mode
@@ -438,22 +444,22 @@ class SimVehicleServer:
     def _run_command(self, command: int, p: tuple[float, ...]) -> tuple[int, str]:
         emu, t = self.autopilot, self.time
         if command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            force = int(round(p[1])) == FORCE_ARM_MAGIC
+            force = _int(p[1]) == FORCE_ARM_MAGIC
             if p[0] >= 0.5:
                 return emu.arm(t, force)
             return emu.disarm(t, force, self.airborne)
         if command == mavlink.MAV_CMD_DO_SET_MODE:
-            custom = ap.custom_mode_from_set_mode(self.config.autopilot, p[1], p[2])
+            custom = ap.custom_mode_from_set_mode(self.config.autopilot, _int(p[1]), _int(p[2]))
             return emu.set_mode(t, ap.mode_name(self.config.autopilot, custom))
         if command == mavlink.MAV_CMD_NAV_LAND:
             emu.land(t, "NAV_LAND")
             return ACCEPTED, ""
         if command == mavlink.MAV_CMD_DO_GRIPPER:
-            return self._gripper(int(round(p[1])))
+            return self._gripper(_int(p[1]))
         if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._set_interval(int(round(p[0])), p[1])
+            return self._set_interval(_int(p[0]), p[1] if math.isfinite(p[1]) else 0.0)
         if command == mavlink.MAV_CMD_REQUEST_MESSAGE:
-            return self._request_message(int(round(p[0])))
+            return self._request_message(_int(p[0]))
         if command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._send_autopilot_version()
             return ACCEPTED, ""
@@ -605,3 +611,7 @@ class SimVehicleServer:
         remaining = max(0.0, 1.0 - flown / 600.0)
         return 14.0 + 2.8 * remaining, int(round(100 * remaining))
 
+
+def _int(value: float) -> int:
+    """A command parameter as an integer; NaN ("unused", as MAVSDK sends) is 0."""
+    return int(round(value)) if math.isfinite(value) else 0
