@@ -159,6 +159,16 @@ class TimeWarp:
     def sample(self, t: float) -> tuple[float, float, float, float]:
         return self._propagate(t - self.t0)
 
+    def commit(self, t: float) -> None:
+        """Move the stored state to ``t`` (call once per control tick): later samples then
+        propagate over short, repeated intervals whose matrix exponentials are cached. A state
+        within 1e-12 of steady snaps to it."""
+        x = self._propagate(t - self.t0)
+        if abs(x[1] - self.target) < 1e-12 and abs(x[2]) < 1e-12 and abs(x[3]) < 1e-12:
+            x = (x[0], self.target, 0.0, 0.0)
+        self.state = x
+        self.t0 = t
+
     def set_target(self, t: float, target: float) -> None:
         """Commit the state at ``t`` and change the target from then on."""
         self.state = self._propagate(t - self.t0)

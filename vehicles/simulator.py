@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from controller.params import ParameterError, VehicleParams, require_positive
 from controller.types import Command, VehicleState
 from controller.vec3 import ZERO, Vec3
+from vehicles.limits import CommandLimits, saturate
 from vehicles.plant import (
     constraint_drift,
     full_to_locked,
@@ -102,7 +103,7 @@ class SimulatedVehicle:
     plant: the true parameters; initial: the initial state; physics_step [s]; external_force:
     e.g. turbulence; joint: ``"actuated"`` or ``"locked"``; world: stand, objects and gripper
     (None: free flight, no gripper); resting: start at rest on a surface (thrust must exceed the
-    weight to lift off).
+    weight to lift off); limits: actuator limits applied to every command (None: none).
     """
 
     def __init__(
@@ -115,6 +116,7 @@ class SimulatedVehicle:
         joint: str = "actuated",
         world: SimWorld | None = None,
         resting: bool = False,
+        limits: CommandLimits | None = None,
     ) -> None:
         self.physics_step = require_positive("physics_step", physics_step)
         if joint not in JOINTS:
@@ -129,12 +131,16 @@ class SimulatedVehicle:
                 "initial", f"load and quadrotor are {d0:.3g} m off the link length {length} m"
             )
         project_to_constraints(self._s, plant.vehicle.quad_mass, plant.vehicle.load_mass, length)
-        self._t = float(start_time)
+        self._t0 = float(start_time)
+        self._steps = 0
+        self._t = self._t0
         self._cmd = Command(0.0, ZERO, ZERO)
         self._force = external_force
         self.world = world if world is not None else SimWorld()
         self._objects = ObjectStates({o.name: o.position for o in self.world.objects})
         self.resting = resting
+        self.limits = limits
+        self._requested = self._cmd
         self.max_constraint_drift = 0.0
         self.max_velocity_constraint_drift = 0.0
 
@@ -149,8 +155,13 @@ class SimulatedVehicle:
 
     @property
     def command(self) -> Command:
-        """The command being held."""
+        """The command being held, as applied (after the actuator limits)."""
         return self._cmd
+
+    @property
+    def requested_command(self) -> Command:
+        """The last command given to :meth:`apply`, before the actuator limits."""
+        return self._requested
 
     def state(self) -> VehicleState:
         return list_to_state(self._s)
@@ -158,7 +169,8 @@ class SimulatedVehicle:
     def apply(self, command: Command) -> None:
         if not (math.isfinite(command.thrust) and all(math.isfinite(c) for c in command.quad_rate)):
             raise ValueError(f"command: not finite: {command}")
-        self._cmd = command
+        self._requested = command
+        self._cmd = command if self.limits is None else saturate(command, self.limits)
 
     @property
     def held_object(self) -> str | None:
@@ -251,6 +263,11 @@ class SimulatedVehicle:
             self._t = t
             raise SimulationDivergedError(t, "the link collapsed (zero length) or a value overflowed") from None
 
+    def _tick(self) -> None:
+        """One physics step has passed (time kept as a whole number of steps: no drift)."""
+        self._steps += 1
+        self._t = self._t0 + self._steps * self.physics_step
+
     def _lifts_off(self, total_thrust: float) -> bool:
         veh = self._plant.vehicle
         r_z = self._s[20]
@@ -272,7 +289,7 @@ class SimulatedVehicle:
             t = start + k * h
             if self.resting:
                 if not self._lifts_off(total):
-                    self._t = start + (k + 1) * h
+                    self._tick()
                     continue
                 self.resting = False
             force = self._force(t, list_to_state(self._s)) if self._force is not None else None
@@ -289,7 +306,7 @@ class SimulatedVehicle:
                     return plant_rhs(s, total, rate, torque, big, small, g, force)
 
                 self._s = self._rk4(f, t, self._s, h)
-            self._t = start + (k + 1) * h
+            self._tick()
             self._finish_step()
 
     def advance_closed_loop(self, duration: float, feedback: Feedback, aux: float) -> float:
@@ -319,6 +336,6 @@ class SimulatedVehicle:
             ext = self._rk4(f, start + k * h, [*self._s, aux], h)
             aux = ext[21]
             self._s = ext[:21]
-            self._t = start + (k + 1) * h
+            self._tick()
             self._finish_step()
         return aux

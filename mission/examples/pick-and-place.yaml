@@ -23,7 +23,7 @@ vehicle:
   thrust_max: 30.0          # N, must exceed the hover thrust with the heaviest object (17.6 N here)
   max_rate: 3.0             # rad/s, limit on the norm of the quadrotor's angular velocity
   # max_torque: 2.0         # N m, joint torque limit: required with joint actuated, unused here
-  capture_radius: 0.03      # m, the gripper captures an object whose grasp point is this close to its tip
+  capture_radius: 0.05      # m, the gripper captures an object whose grasp point is this close to its tip
   gravity: 9.81             # m/s^2, default 9.81
 
 world:
@@ -36,10 +36,10 @@ world:
   objects:                  # what to pick; names unique
     - name: box
       mass: 0.3             # kg, > 0
-      position: [1.0, 0.5, 0.0]       # m, where its grasp point rests (here on the ground)
+      position: [1.0, 0.5, 0.05]      # m, where its grasp point rests: the top of a 5 cm box on the ground
   targets:                  # where to put things; names unique
     - name: drop-zone
-      position: [-0.8, 0.8, 0.0]      # m, where the grasp point of the placed object should end up
+      position: [-0.8, 0.8, 0.05]     # m, where the grasp point of the placed object should end up (box on the ground)
       placement_tolerance: 0.05       # m, horizontal distance that counts as placed, default 0.05
 
 tasks:                      # done in this order; each object is picked at most once
@@ -50,7 +50,9 @@ profile:
                             #   grasp/release height (object z + link length), inside the geofence
   cruise_speed: 0.5         # m/s, transit speed
   descent_speed: 0.15       # m/s, speed of the descents to a grasp or a release
-  gate_tolerance: 0.05      # m, the descent pauses while the position error is larger than this
+  gate_tolerance: 0.03      # m, the descent (and the dwell at the grasp/release point) pauses while the
+                            #   position error is larger than this; inside the capture radius and the
+                            #   placement tolerance, so a completed descent grasps and places
   hover_time: 1.0           # s, settle time before a descent and after a grasp or a release
   dwell_time: 0.5           # s, time held at the grasp or release point
   grasp_retries: 2          # missed grasps retried before the mission aborts (ascend, home, land)

@@ -22,7 +22,7 @@ vehicle:
   thrust_max: 30.0          # N, must exceed the hover thrust with the heaviest object (17.1 N here)
   max_rate: 3.0             # rad/s, limit on the norm of the quadrotor's angular velocity
   max_torque: 2.0           # N m, limit on the norm of the joint torque (required with joint actuated)
-  capture_radius: 0.03      # m, the gripper captures an object whose grasp point is this close to its tip
+  capture_radius: 0.05      # m, the gripper captures an object whose grasp point is this close to its tip
   gravity: 9.81             # m/s^2, default 9.81
 
 world:
@@ -35,16 +35,16 @@ world:
   objects:                  # what to pick; names unique
     - name: red-box
       mass: 0.25            # kg, > 0
-      position: [0.8, 0.3, 0.0]       # m, where its grasp point rests (on the ground)
+      position: [0.8, 0.3, 0.05]      # m, where its grasp point rests: the top of a 5 cm box on the ground
     - name: blue-box
       mass: 0.2
-      position: [0.7, -0.5, 0.1]      # on a 10 cm step
+      position: [0.7, -0.5, 0.15]     # a 5 cm box on a 10 cm step
   targets:                  # where to put things; names unique
     - name: left-bin
-      position: [-0.7, 0.5, 0.0]      # m, where the grasp point of the placed object should end up
+      position: [-0.7, 0.5, 0.05]     # m, where the grasp point of the placed object should end up
       placement_tolerance: 0.05       # m, horizontal distance that counts as placed, default 0.05
     - name: right-bin
-      position: [-0.7, -0.5, 0.0]     # placement_tolerance left out: 0.05
+      position: [-0.7, -0.5, 0.05]    # placement_tolerance left out: 0.05
 
 tasks:                      # done in this order; each object is picked at most once
   - {pick: red-box, place: left-bin}
@@ -55,7 +55,9 @@ profile:
                             #   grasp/release height (object z + link length), inside the geofence
   cruise_speed: 0.5         # m/s, transit speed
   descent_speed: 0.2        # m/s, speed of the descents to a grasp or a release
-  gate_tolerance: 0.05      # m, the descent pauses while the position error is larger than this
+  gate_tolerance: 0.03      # m, the descent (and the dwell at the grasp/release point) pauses while the
+                            #   position error is larger than this; inside the capture radius and the
+                            #   placement tolerance, so a completed descent grasps and places
   hover_time: 1.0           # s, settle time before a descent and after a grasp or a release
   dwell_time: 0.5           # s, time held at the grasp or release point
   grasp_retries: 2          # missed grasps retried before the mission aborts (ascend, home, land)

@@ -1,0 +1,348 @@
+"""The pick-and-place state machine (the paper's Sec. VI-B).
+
+Phases: take off → go to above the object (cruise altitude) → hover → descend with the tolerance
+gate → grasp → re-compute the centre of mass → ascend → transport → hover → descend with the gate
+→ release → re-compute → ascend → next task … → return home → hover → land.
+
+Each phase is a C^3 rest-to-rest reference in its own progress variable, so the reference and
+its derivatives up to order 3 are continuous across every boundary; the gate and an abort slow
+that progress smoothly (:class:`mission.trajectory.TimeWarp`). The script of phases is a
+generator: the code between two ``yield``s runs at the phase boundary (grasp, release, mass
+switch), which keeps the mission's logic in one readable place.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Generator
+from dataclasses import dataclass, field
+from typing import Any
+
+from controller.decoupled import DecoupledController
+from controller.types import VehicleState
+from controller.vec3 import E3, Vec3, norm, sub
+from mission.mission_model import Mission
+from mission.phase_reference import FixedDirection, Phase, PhaseReference
+from mission.trajectory import DirectionBlend, Segment, segment_duration
+from vehicles.sim_world import PAD_RADIUS
+
+EventSink = Callable[[float, str, "str | None", "int | None", dict[str, Any]], None]
+
+# Resume a paused descent once the error is back below this fraction of the gate tolerance.
+GATE_RESUME_FRACTION = 0.9
+# Longest a phase may run past its nominal duration (gate pauses) before the mission aborts [s].
+PHASE_OVERRUN_LIMIT = 30.0
+# Height of the link tip above the surface when an abort lands [m].
+LANDING_TIP_CLEARANCE = 0.03
+# Longest wait for the vehicle to accept a landing at the end of the land phase [s].
+LANDING_WAIT = 5.0
+# Height of the ascent before a grasp is retried [m].
+RETRY_ASCENT = 0.3
+# Longest link-direction blend at the start of a phase [s].
+DIRECTION_BLEND_TIME = 2.0
+
+
+@dataclass
+class PhaseStats:
+    name: str
+    task: int | None
+    start_s: float
+    end_s: float | None = None
+    peak_pos_err_m: float = 0.0
+    sum_sq_err: float = 0.0
+    samples: int = 0
+
+    @property
+    def rms_pos_err_m(self) -> float:
+        return math.sqrt(self.sum_sq_err / self.samples) if self.samples else 0.0
+
+
+@dataclass
+class ObjectOutcome:
+    name: str
+    target: str
+    placed: bool = False
+    placement_error_m: float | None = None
+    grasp_attempts: int = 0
+
+
+@dataclass
+class GatePause:
+    phase: str
+    task: int | None
+    start_s: float
+    end_s: float | None = None
+    peak_error_m: float = 0.0
+
+
+@dataclass
+class MissionProgress:
+    """Everything the summary needs, accumulated tick by tick."""
+
+    phases: list[PhaseStats] = field(default_factory=list)
+    objects: list[ObjectOutcome] = field(default_factory=list)
+    gate_pauses: list[GatePause] = field(default_factory=list)
+    aborted: bool = False
+    reason: str | None = None
+    landed: bool = False
+    finished: bool = False
+    peak_pos_err_m: float = 0.0
+
+
+def landing_surface(mission: Mission, x: float, y: float) -> float:
+    """Height of the surface under (x, y) as the mission knows it: an object's or a target's
+    resting place within PAD_RADIUS, else the ground (z = 0)."""
+    z = 0.0
+    points = [o.position for o in mission.world.objects] + [t.position for t in mission.world.targets]
+    for p in points:
+        if (x - p[0]) ** 2 + (y - p[1]) ** 2 <= PAD_RADIUS**2 and p[2] > z:
+            z = p[2]
+    return z
+
+
+class MissionExecutor:
+    """Runs the phase script against a vehicle. Call :meth:`update` at every control tick with
+    the state at the tick; read :attr:`reference` and :attr:`controller` for the tick."""
+
+    def __init__(self, mission: Mission, vehicle: Any, controller: DecoupledController, t0: float,
+                 emit: EventSink) -> None:
+        self.mission = mission
+        self.vehicle = vehicle
+        self.controller = controller
+        self.emit = emit
+        self.progress = MissionProgress(objects=[ObjectOutcome(t.pick, t.place) for t in mission.tasks])
+        self._locked = mission.vehicle.locked
+        self._pos: Vec3 = mission.world.home
+        self._dir: Vec3 = E3 if self._locked else mission.profile.link_dir.cruise
+        self._t = t0
+        self._script: Generator[Phase, None, None] = self._mission_script()
+        self._aborting = False
+        self._paused: GatePause | None = None
+        self._stopping = False
+        self._landing_since = 0.0
+        self._phase_started = t0
+        first = next(self._script)
+        self.reference = PhaseReference(first, t0, mission.world.home_heading)
+        self._begin(first, t0)
+
+    # -- phase construction --------------------------------------------------------------------
+    def _direction(self, phase_dir: Vec3, duration: float) -> DirectionBlend | FixedDirection:
+        target = E3 if self._locked else phase_dir
+        if norm(sub(target, self._dir)) < 1e-12:
+            return FixedDirection(target)
+        return DirectionBlend(self._dir, target, min(DIRECTION_BLEND_TIME, duration) if duration > 0 else 0.0)
+
+    def _move(self, name: str, task: int | None, end: Vec3, speed: float, phase_dir: Vec3,
+              gated: bool = False) -> Phase:
+        duration = segment_duration(norm(sub(end, self._pos)), speed)
+        dir_path = self._direction(phase_dir, duration)
+        phase = Phase(name, task, Segment(self._pos, end, duration), dir_path, duration, gated)
+        self._pos, self._dir = end, phase.end_dir
+        return phase
+
+    def _hold(self, name: str, task: int | None, duration: float, phase_dir: Vec3, gated: bool = False) -> Phase:
+        dir_path = self._direction(phase_dir, duration)
+        phase = Phase(name, task, Segment(self._pos, self._pos, duration), dir_path, duration, gated)
+        self._dir = phase.end_dir
+        return phase
+
+    # -- the script ----------------------------------------------------------------------------
+    def _mission_script(self) -> Generator[Phase, None, None]:
+        m = self.mission
+        prof = m.profile
+        dirs = prof.link_dir
+        home = m.world.home
+        cruise = prof.cruise_altitude
+        yield self._move("takeoff", None, (home[0], home[1], cruise), prof.descent_speed, dirs.cruise)
+        for i, task in enumerate(m.tasks):
+            obj = m.object(task.pick)
+            target = m.target(task.place)
+            outcome = self.progress.objects[i]
+            grasp_at = m.grasp_point(obj)
+            yield self._move("goto_pick", i, (grasp_at[0], grasp_at[1], cruise), prof.cruise_speed, dirs.cruise)
+            yield self._hold("hover", i, prof.hover_time, dirs.descend)
+            while True:
+                yield self._move("descend_pick", i, grasp_at, prof.descent_speed, dirs.descend, gated=True)
+                yield self._hold("grasp", i, prof.dwell_time, dirs.grasp, gated=True)
+                outcome.grasp_attempts += 1
+                self.emit(self._t, "grasp_attempt", "grasp", i, {"object": obj.name, "attempt": outcome.grasp_attempts})
+                ok = bool(self.vehicle.grasp())
+                self.emit(self._t, "grasp_result", "grasp", i, {"object": obj.name, "success": ok,
+                                                               "attempt": outcome.grasp_attempts})
+                if ok:
+                    break
+                if outcome.grasp_attempts > prof.grasp_retries:
+                    self.abort(f"grasp of '{obj.name}' failed after {outcome.grasp_attempts} attempts")
+                    return
+                up = (grasp_at[0], grasp_at[1], min(cruise, grasp_at[2] + RETRY_ASCENT))
+                yield self._move("retry_ascend", i, up, prof.descent_speed, dirs.descend)
+                yield self._hold("hover", i, prof.hover_time, dirs.descend)
+            self._switch_mass(m.vehicle.tip_mass(obj.mass), "grasp", i)
+            yield self._hold("recompute_cm", i, prof.hover_time, dirs.grasp)
+            yield self._move("ascend", i, (grasp_at[0], grasp_at[1], cruise), prof.descent_speed, dirs.cruise)
+            release_at = m.release_point(target)
+            yield self._move("transport", i, (release_at[0], release_at[1], cruise), prof.cruise_speed, dirs.cruise)
+            yield self._hold("hover", i, prof.hover_time, dirs.descend)
+            yield self._move("descend_place", i, release_at, prof.descent_speed, dirs.descend, gated=True)
+            yield self._hold("release", i, prof.dwell_time, dirs.release, gated=True)
+            tip = self.vehicle.state().load_pos
+            ok = bool(self.vehicle.release())
+            err = math.hypot(tip[0] - target.position[0], tip[1] - target.position[1])
+            outcome.placement_error_m = err
+            outcome.placed = ok and err <= target.placement_tolerance
+            self.emit(self._t, "release", "release", i, {"object": obj.name, "target": target.name,
+                                                        "success": ok, "placement_error_m": err,
+                                                        "tip_pos": list(tip)})
+            self._switch_mass(m.vehicle.tip_mass(0.0), "release", i)
+            yield self._hold("recompute_cm", i, prof.hover_time, dirs.release)
+            yield self._move("ascend", i, (release_at[0], release_at[1], cruise), prof.descent_speed, dirs.cruise)
+        yield self._move("return_home", None, (home[0], home[1], cruise), prof.cruise_speed, dirs.cruise)
+        yield self._hold("hover", None, prof.hover_time, dirs.cruise)
+        yield self._move("land", None, home, prof.descent_speed, dirs.cruise)
+
+    def _abort_script(self) -> Generator[Phase, None, None]:
+        m = self.mission
+        if m.safety.safe_action == "hold":
+            yield self._hold("abort_hold", None, m.profile.hover_time, self._dir)
+            return
+        x, y, _ = self._pos
+        z = landing_surface(m, x, y) + m.vehicle.link_length * self._dir[2] + LANDING_TIP_CLEARANCE
+        yield self._move("abort_land", None, (x, y, min(z, self._pos[2])), m.profile.descent_speed, self._dir)
+
+    def _switch_mass(self, new_mass: float, why: str, task: int) -> None:
+        old = self.controller.vehicle.load_mass
+        self.controller = self.controller.with_load_mass(new_mass)
+        veh = self.controller.vehicle
+        self.emit(self._t, "mass_switch", "recompute_cm", task, {
+            "cause": why, "old": old, "new": new_mass, "cm_offset_m": veh.cm_offset,
+        })
+
+    # -- the tick ------------------------------------------------------------------------------
+    def abort(self, reason: str) -> None:
+        """Stop the current phase smoothly, then land (or hold) where the vehicle is."""
+        if self._aborting:
+            return
+        self._aborting = True
+        self.progress.aborted = True
+        self.progress.reason = reason
+        self.emit(self._t, "abort", self.reference.phase.name, self.reference.phase.task, {"reason": reason})
+        self._close_pause(self._t)
+        self.reference.warp.set_target(self._t, 0.0)
+        self._script = self._abort_script()
+        self._stopping = True
+
+    def _begin(self, phase: Phase, t: float) -> None:
+        self.progress.phases.append(PhaseStats(phase.name, phase.task, t))
+        self._phase_started = t
+        self.emit(t, "phase", phase.name, phase.task, {"duration_s": phase.duration, "gated": phase.gated,
+                                                      "end_pos": list(phase.end_pos)})
+
+    def _close_pause(self, t: float) -> None:
+        if self._paused is not None:
+            p = self._paused
+            p.end_s = t
+            self.emit(t, "gate_resume", p.phase, p.task, {"start": p.start_s, "end": t, "peak_error": p.peak_error_m})
+            self._paused = None
+
+    def _next_phase(self, t: float) -> None:
+        self.progress.phases[-1].end_s = t
+        try:
+            phase = next(self._script)
+        except StopIteration:
+            self._finish(t)
+            return
+        self.reference = PhaseReference(phase, t, self.mission.world.home_heading)
+        self._begin(phase, t)
+
+    def _finish(self, t: float) -> None:
+        """All phases flown: land."""
+        self._landing_since = t
+        self.progress.finished = True
+
+    def update(self, t: float, state: VehicleState) -> None:
+        """Advance the state machine to tick ``t`` with the vehicle state at the tick."""
+        self._t = t
+        prog = self.progress
+        if prog.finished:
+            self._try_land(t)
+            return
+        self.reference.warp.commit(t)
+        ref = self.reference.sample(t)
+        err = norm(sub(state.quad_pos, ref.quad_pos[0]))
+        stats = prog.phases[-1]
+        stats.samples += 1
+        stats.sum_sq_err += err * err
+        stats.peak_pos_err_m = max(stats.peak_pos_err_m, err)
+        prog.peak_pos_err_m = max(prog.peak_pos_err_m, err)
+        if not self._aborting:
+            reason = self._safety(state, err)
+            if reason is not None:
+                self.abort(reason)
+        phase = self.reference.phase
+        warp = self.reference.warp
+        if self._stopping:
+            if warp.stopped:
+                self._stopping = False
+                self._pos = ref.quad_pos[0]
+                self._dir = ref.link_dir[0]
+                self._next_phase(t)
+            return
+        if phase.gated and not self._aborting:
+            self._gate(t, err, phase)
+        if warp.target == 1.0 and self.reference.progress(t) >= phase.duration - 1e-9:
+            self._next_phase(t)
+        elif t - self._phase_started > phase.duration + PHASE_OVERRUN_LIMIT and not self._aborting:
+            self.abort(f"phase {phase.name} ran {PHASE_OVERRUN_LIMIT:g} s past its nominal duration")
+
+    def _gate(self, t: float, err: float, phase: Phase) -> None:
+        tol = self.mission.profile.gate_tolerance
+        warp = self.reference.warp
+        if self._paused is None:
+            if err > tol:
+                warp.set_target(t, 0.0)
+                self._paused = GatePause(phase.name, phase.task, t, peak_error_m=err)
+                self.progress.gate_pauses.append(self._paused)
+                self.emit(t, "gate_pause", phase.name, phase.task, {"error": err, "tolerance": tol})
+        else:
+            self._paused.peak_error_m = max(self._paused.peak_error_m, err)
+            if err <= GATE_RESUME_FRACTION * tol:
+                warp.set_target(t, 1.0)
+                self._close_pause(t)
+
+    def _safety(self, state: VehicleState, err: float) -> str | None:
+        fence = self.mission.world.geofence
+        if not fence.contains(state.quad_pos):
+            return f"geofence: quadrotor at {_fmt(state.quad_pos)} left the box {_fmt(fence.min)}..{_fmt(fence.max)}"
+        if not fence.contains(state.load_pos):
+            return f"geofence: link tip at {_fmt(state.load_pos)} left the box {_fmt(fence.min)}..{_fmt(fence.max)}"
+        if err > self.mission.safety.max_pos_err:
+            return f"position error {err:.3f} m exceeds safety.max_pos_err {self.mission.safety.max_pos_err:g} m"
+        return None
+
+    def _try_land(self, t: float) -> None:
+        prog = self.progress
+        if prog.landed:
+            return
+        if self.mission.safety.safe_action == "hold" and prog.aborted:
+            return
+        if self.vehicle.land():
+            prog.landed = True
+            self.emit(t, "landed", None, None, {})
+        elif t - self._landing_since > LANDING_WAIT:
+            prog.landed = False
+            if prog.reason is None:
+                prog.reason = "the vehicle did not accept the landing"
+            self._landing_since = math.inf
+
+    @property
+    def done(self) -> bool:
+        p = self.progress
+        if not p.finished:
+            return False
+        if p.landed or self._landing_since == math.inf:
+            return True
+        return self.mission.safety.safe_action == "hold" and p.aborted
+
+
+def _fmt(v: Vec3) -> str:
+    return "[" + ", ".join(f"{x:.2f}" for x in v) + "]"
