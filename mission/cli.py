@@ -73,16 +73,20 @@ def cmd_sim(args: argparse.Namespace) -> int:
           f"estimator {'on' if sc.estimator else 'off'}")
     recorder = None
     if args.log:
-        from mission.scenario_log import ScenarioLogRecorder
+        from mission.run_log import RunLog
+        from mission.scenario import resolve_scenario_path
 
-        recorder = ScenarioLogRecorder.open(args.log, sc, args.scenario)
+        recorder = RunLog.open(args.log, backend="sim", seed=None, name=sc.name, parameters=sc,
+                               source_file=resolve_scenario_path(args.scenario))
     try:
         result = run_scenario(sc, recorder)
-    finally:
+    except BaseException:
         if recorder is not None:
             recorder.close(None)
+        raise
     if recorder is not None:
         recorder.close(result.summary)
+        print(f"log written to {args.log}")
     print_table(result.summary)
     if args.json:
         write_json(args.json, result.summary)
@@ -115,6 +119,140 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _load_mission_arg(args: argparse.Namespace) -> tuple[Any, Path]:
+    from mission.mission_file import example_path, load_mission
+
+    if args.example is not None:
+        if args.mission is not None:
+            raise UserError("give a mission file or --example NAME, not both")
+        path = example_path(args.example)
+    elif args.mission is not None:
+        path = Path(args.mission)
+    else:
+        raise UserError("give a mission file (MISSION.yaml) or --example NAME")
+    return load_mission(path), path
+
+
+def default_log_path(mission_name: str) -> Path:
+    import datetime
+
+    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in mission_name)
+    return Path("logs-out") / f"{stamp}-{safe}.mcap"
+
+
+class ProgressPrinter:
+    """One line per mission event on the terminal: sim time, task k of n, what happened."""
+
+    def __init__(self, n_tasks: int, out: Any = sys.stdout) -> None:
+        self.n = n_tasks
+        self.out = out
+
+    def __call__(self, t: float, kind: str, phase: str | None, task: int | None, data: dict[str, Any]) -> None:
+        where = f"task {task + 1}/{self.n}" if task is not None else " " * (len(str(self.n)) * 2 + 6)
+        if kind == "phase":
+            what = f"{phase}" + ("  (gated descent)" if data.get("gated") and phase and "descend" in phase else "")
+        elif kind == "gate_pause":
+            what = f"  gate: paused, error {data['error'] * 1000:.1f} mm > {data['tolerance'] * 1000:.1f} mm"
+        elif kind == "gate_resume":
+            what = f"  gate: resumed after {data['end'] - data['start']:.2f} s (peak {data['peak_error'] * 100:.1f} cm)"
+        elif kind == "grasp_result":
+            what = f"  grasp of {data['object']}: {'held' if data['success'] else 'missed'} (attempt {data['attempt']})"
+        elif kind == "release":
+            what = f"  released {data['object']} at {data['target']}: {data['placement_error_m'] * 100:.1f} cm off"
+        elif kind == "mass_switch":
+            what = f"  load mass {data['old']:.3f} -> {data['new']:.3f} kg (centre of mass re-computed)"
+        elif kind == "abort":
+            what = f"ABORT: {data['reason']}"
+        elif kind == "landed":
+            what = "landed"
+        else:
+            return
+        print(f"[{t:7.2f} s] {where}  {what}", file=self.out, flush=True)
+
+
+def print_mission_summary(summary: dict[str, Any], out: Any = sys.stdout) -> None:
+    print(f"outcome: {summary['outcome']}" + (f" ({summary['reason']})" if summary["reason"] else ""), file=out)
+    print(f"sim time {summary['sim_time_s']:.2f} s, wall time {summary['wall_time_s']:.2f} s, "
+          f"gate pauses {summary['gate_pauses']}, peak position error {summary['peak_pos_err_m'] * 100:.1f} cm, "
+          f"peak thrust {summary['peak_thrust_N']:.2f} N, peak torque {summary['peak_torque_Nm']:.3f} N m", file=out)
+    for o in summary["objects"]:
+        err = "-" if o["placement_error_m"] is None else f"{o['placement_error_m'] * 100:.1f} cm"
+        print(f"  {o['name']} -> {o['target']}: {'placed' if o['placed'] else 'NOT placed'}, error {err}, "
+              f"{o['grasp_attempts']} grasp attempt(s)", file=out)
+    print("  phase            task   start [s]  time [s]  peak err [cm]  rms err [cm]", file=out)
+    for p in summary["phases"]:
+        task = "-" if p["task"] is None else str(p["task"] + 1)
+        dur = "-" if p["duration_s"] is None else f"{p['duration_s']:.2f}"
+        print(f"  {p['name']:<16} {task:>4} {p['start_s']:>11.2f} {dur:>9} {p['peak_pos_err_m'] * 100:>14.2f} "
+              f"{p['rms_pos_err_m'] * 100:>13.2f}", file=out)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from logs.scene import SceneMarker
+    from mission.run_log import RunLog
+    from mission.runner import run_mission
+
+    mission, path = _load_mission_arg(args)
+    if args.backend != "sim":
+        raise UserError(f"--backend {args.backend}: not available in this build (sim only)")
+    seed = args.seed if args.seed is not None else mission.simulator.seed
+    if seed < 0:
+        raise UserError(f"--seed: expected an integer >= 0, got {seed}")
+    printer = ProgressPrinter(len(mission.tasks))
+    print(f"mission {mission.name}: {len(mission.tasks)} task(s), joint {mission.vehicle.joint}, "
+          f"backend {args.backend}, seed {seed}, speed {args.speed}", flush=True)
+    log = None
+    log_path = None
+    if not args.no_log:
+        log_path = Path(args.log) if args.log else default_log_path(mission.name)
+        markers = [SceneMarker(o.name, o.position, "pick") for o in mission.world.objects]
+        markers += [SceneMarker(t.name, t.position, "drop") for t in mission.world.targets]
+        log = RunLog.open(log_path, backend=args.backend, seed=seed, name=mission.name, parameters=mission,
+                          source_file=path, markers=markers, backend_settings={"speed": args.speed})
+
+    def on_event(t: float, kind: str, phase: str | None, task: int | None, data: dict[str, Any]) -> None:
+        printer(t, kind, phase, task, data)
+        if log is not None:
+            log.on_event(t, kind, phase, task, data)
+
+    try:
+        result = run_mission(mission, seed=seed, realtime=args.speed == "realtime", recorder=log,
+                             on_event=on_event, backend=args.backend)
+    except BaseException:
+        if log is not None:
+            log.close(None)
+        raise
+    if log is not None:
+        log.close(result.summary)
+    print_mission_summary(result.summary)
+    if log_path is not None:
+        print(f"log written to {log_path}")
+    if args.json:
+        write_json(args.json, result.summary)
+    return result.exit_code
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from mission.mission_file import load_mission
+
+    m = load_mission(args.mission)
+    print(f"{args.mission}: ok (mission {m.name}: {len(m.tasks)} task(s), joint {m.vehicle.joint}, "
+          f"control {m.control.rate_hz:g} Hz)")
+    return 0
+
+
+def cmd_example(args: argparse.Namespace) -> int:
+    from mission.mission_file import example_names, example_text
+
+    if args.name is None:
+        for name in example_names():
+            print(name)
+        return 0
+    sys.stdout.write(example_text(args.name))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="aeromanip", description="Aerial pick-and-place with a quadrotor and a rigid-link manipulator."
@@ -131,6 +269,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="PATH", help="write a PNG in the layout of the paper's Fig. 2")
     p.add_argument("--log", metavar="FILE.mcap", help="write an MCAP log of the run")
     p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser("run", help="fly a pick-and-place mission (built-in simulator by default)")
+    p.add_argument("mission", nargs="?", help="the mission YAML file")
+    p.add_argument("--example", metavar="NAME", help="run a mission shipped with the package (see 'example')")
+    p.add_argument("--backend", default="sim", choices=("sim",), help="vehicle backend (default: sim)")
+    p.add_argument("--seed", type=int, help="simulator seed (default: the mission file's)")
+    p.add_argument("--speed", choices=("max", "realtime"), default="max",
+                   help="max: as fast as possible (default with the simulator); realtime: paced by the wall clock")
+    p.add_argument("--json", metavar="PATH", help="write the summary as JSON")
+    p.add_argument("--log", metavar="FILE.mcap", help="MCAP log path (default: logs-out/<UTC time>-<mission>.mcap)")
+    p.add_argument("--no-log", action="store_true", help="do not write a log")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("check", help="validate a mission file without flying")
+    p.add_argument("mission", help="the mission YAML file")
+    p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("example", help="list the shipped missions, or print one (to copy and edit)")
+    p.add_argument("name", nargs="?", help="the example's name")
+    p.set_defaults(func=cmd_example)
+
+    from mission.replay_cli import add_replay_parser
+
+    add_replay_parser(sub)
 
     p = sub.add_parser("bench", help="benchmark the controller, the simulator and the Fig. 2 run")
     p.add_argument("--json", metavar="PATH", help="write the figures as JSON")

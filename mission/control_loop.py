@@ -22,7 +22,7 @@ class TickRecorder(Protocol):
 
     def on_tick(
         self, t: float, tick: str, state: VehicleState, ref: RefSample, out: ControlOutput,
-        dist_est: float, controller_load_mass: float,
+        dist_est: float, controller_load_mass: float, applied: Command | None = None,
     ) -> None: ...
 
 
@@ -35,6 +35,9 @@ class AdvancingVehicle(Protocol):
     def apply(self, command: Command) -> None: ...
 
     def advance(self, duration: float) -> None: ...
+
+    @property
+    def applied_command(self) -> Command | None: ...
 
 
 @dataclass(frozen=True)
@@ -78,10 +81,10 @@ def control_tick(
     state = vehicle.state()
     rs = reference.sample(t)
     out = ctrl.evaluate(state, rs, dist_est)
-    if recorder is not None:
-        recorder.on_tick(t, "control", state, rs, out, dist_est, ctrl.vehicle.load_mass)
     held = out.command
     vehicle.apply(held)
+    if recorder is not None:
+        recorder.on_tick(t, "control", state, rs, out, dist_est, ctrl.vehicle.load_mass, vehicle.applied_command)
     next_est = dist_est + timing.period * out.dist_est_rate if estimator else dist_est
     n = timing.sub_ticks
     sub = timing.period / n
@@ -95,6 +98,6 @@ def control_tick(
         vehicle.apply(cmd)
         if recorder is not None:
             recorder.on_tick(ts, "torque", st, rj, ControlOutput(cmd, oj.dist_est_rate, oj.internals),
-                             dist_est, ctrl.vehicle.load_mass)
+                             dist_est, ctrl.vehicle.load_mass, vehicle.applied_command)
         vehicle.advance(sub)
     return TickResult(t, state, rs, out, next_est)

@@ -159,6 +159,11 @@ class SimulatedVehicle:
         return self._cmd
 
     @property
+    def applied_command(self) -> Command:
+        """The command as the actuators apply it (after the limits); the same as :attr:`command`."""
+        return self._cmd
+
+    @property
     def requested_command(self) -> Command:
         """The last command given to :meth:`apply`, before the actuator limits."""
         return self._requested

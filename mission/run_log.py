@@ -1,0 +1,120 @@
+"""Writes a run to MCAP through :class:`logs.writer.LogWriter`: every controller evaluation the
+loop applies (state, reference, command, applied command, internals) and every mission event.
+
+The log's records are plain dicts built here from the controller's data classes; ``logs/`` knows
+nothing of them beyond the field names of ``logs/channels.py``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import asdict, is_dataclass
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from typing import Any
+
+from controller.decoupled import ControlOutput
+from controller.types import Command, RefSample, VehicleState
+from logs import channels as ch
+from logs.scene import SceneMarker
+from logs.writer import LogAttachment, LogWriter, run_metadata
+
+
+def software_version() -> str:
+    try:
+        return importlib_metadata.version("aeromanip")
+    except importlib_metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def state_record(t: float, s: VehicleState) -> dict[str, Any]:
+    a = s.attitude
+    return {
+        "t": t, "quad_pos": list(s.quad_pos), "quad_vel": list(s.quad_vel), "load_pos": list(s.load_pos),
+        "load_vel": list(s.load_vel), "attitude": [*a[0], *a[1], *a[2]], "thrust_dir": list(s.thrust_dir),
+        "link_dir": list(s.link_dir), "link_rate": list(s.link_rate),
+    }
+
+
+def reference_record(t: float, r: RefSample) -> dict[str, Any]:
+    q, n = r.quad_pos, r.link_dir
+    return {
+        "t": t, "quad_pos": list(q[0]), "quad_vel": list(q[1]), "quad_acc": list(q[2]), "quad_jerk": list(q[3]),
+        "link_dir": list(n[0]), "link_dir_d": list(n[1]), "link_dir_dd": list(n[2]), "link_dir_ddd": list(n[3]),
+        "heading": r.heading,
+    }
+
+
+def command_record(t: float, tick: str, c: Command) -> dict[str, Any]:
+    return {"t": t, "tick": tick, "thrust": c.thrust, "quad_rate": list(c.quad_rate),
+            "link_torque": list(c.link_torque)}
+
+
+def internals_record(t: float, out: ControlOutput, dist_est: float, load_mass: float, pos_err: float) -> dict[str, Any]:
+    i = out.internals
+    return {
+        "t": t, "cm_pos_err": list(i.cm_pos_err), "cm_vel_err": list(i.cm_vel_err), "acc_cmd": list(i.acc_cmd),
+        "thrust_dir_cmd": list(i.thrust_dir_cmd), "thrust_dir_err": i.thrust_dir_err, "link_err": i.link_err,
+        "link_rate_err": list(i.link_rate_err), "lyap_cm": i.lyap_cm, "lyap_rate_cm": i.lyap_rate_cm,
+        "lyap_link": i.lyap_link, "lyap_rate_link": i.lyap_rate_link, "est_input": i.est_input,
+        "thrust_acc": i.thrust_acc, "dist_est": dist_est, "dist_est_rate": out.dist_est_rate,
+        "load_mass_ctrl": load_mass, "pos_err": pos_err,
+    }
+
+
+def _plain(value: Any) -> Any:
+    """Dataclasses (frozen parameter trees) as JSON-ready dicts."""
+    if is_dataclass(value) and not isinstance(value, type):
+        return _plain(asdict(value))
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+class RunLog:
+    """A :class:`mission.control_loop.TickRecorder` and event sink writing one run's MCAP log."""
+
+    def __init__(self, writer: LogWriter) -> None:
+        self.writer = writer
+        self._closed = False
+
+    @classmethod
+    def open(
+        cls, path: str | Path, *, backend: str, seed: int | None, name: str, parameters: Any,
+        source_file: str | Path | None = None, markers: Sequence[SceneMarker] = (),
+        backend_settings: dict[str, Any] | None = None,
+    ) -> RunLog:
+        attachments = [LogAttachment.from_file(source_file)] if source_file is not None else []
+        meta = run_metadata(version=software_version(), backend=backend, seed=seed, mission=name,
+                            parameters=_plain(parameters), backend_settings=backend_settings)
+        return cls(LogWriter(path, metadata=meta, attachments=attachments, markers=markers))
+
+    def on_tick(
+        self, t: float, tick: str, state: VehicleState, ref: RefSample, out: ControlOutput,
+        dist_est: float, controller_load_mass: float, applied: Command | None = None,
+    ) -> None:
+        w = self.writer
+        w.write(ch.STATE, t, state_record(t, state))
+        w.write(ch.REFERENCE, t, reference_record(t, ref))
+        w.write(ch.COMMAND, t, command_record(t, tick, out.command))
+        if applied is not None:
+            w.write(ch.COMMAND_APPLIED, t, command_record(t, tick, applied))
+        q, p = state.quad_pos, ref.quad_pos[0]
+        err = ((q[0] - p[0]) ** 2 + (q[1] - p[1]) ** 2 + (q[2] - p[2]) ** 2) ** 0.5
+        w.write(ch.INTERNALS, t, internals_record(t, out, dist_est, controller_load_mass, err))
+
+    def on_event(self, t: float, kind: str, phase: str | None, task: int | None, data: dict[str, Any]) -> None:
+        if kind == "summary":
+            return
+        self.writer.event(t, {"kind": kind, "phase": phase, "task": task, "data": json.loads(json.dumps(data))})
+
+    def on_mass_switch(self, t: float, old: float, new: float, controller_load_mass: float) -> None:
+        self.on_event(t, "mass_switch", None, None, {"old": old, "new": new, "controller": controller_load_mass})
+
+    def close(self, summary: dict[str, Any] | None) -> None:
+        if not self._closed:
+            self._closed = True
+            self.writer.close(summary)
