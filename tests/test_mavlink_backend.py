@@ -397,9 +397,9 @@ def test_loop_rate_latency_and_jitter_over_loopback(sim, connect, capsys) -> Non
     start = time.monotonic()
     ticks = fly(v, 2.0, lambda _t, _s: Command(0.0, (0.0, 0.0, 0.0)), rate_hz=100.0)
     elapsed = time.monotonic() - start
-    applied = {r.seq: r for r in list(srv.setpoints)}
-    sent = [(seq, t) for seq, t in list(v.sent_setpoints) if t >= start]
-    latencies = [applied[seq].host_apply - t for seq, t in sent if seq in applied and applied[seq].host_apply >= t]
+    applied = {(r.seq, r.time_boot_ms): r for r in list(srv.setpoints)}  # seq wraps at 256
+    sent = [((seq, ms), t) for seq, ms, t in list(v.sent_setpoints) if t >= start]
+    latencies = [applied[key].host_apply - t for key, t in sent if key in applied]
     gaps = [b - a for (_, a), (_, b) in zip(sent, sent[1:], strict=False)]
     rate = ticks / elapsed
     lat_ms = sorted(1e3 * x for x in latencies)

@@ -238,7 +238,8 @@ class MavlinkVehicle:
         self._streaming = True
         self._last_setpoint: Any = None
         self._last_setpoint_host = 0.0
-        self.sent_setpoints: deque[tuple[int, float]] = deque(maxlen=50000)
+        self.sent_setpoints: deque[tuple[int, int, float]] = deque(maxlen=50000)
+        """(MAVLink seq, time_boot_ms field, host monotonic send time) of every setpoint sent."""
         self.torque_ignored = False
         self._t0 = time.monotonic()
         self._stop = threading.Event()
@@ -481,7 +482,7 @@ class MavlinkVehicle:
         seq = self.link.mav.seq
         host = time.monotonic()
         self.link.send(msg)
-        self.sent_setpoints.append((seq, host))
+        self.sent_setpoints.append((seq, msg.time_boot_ms, host))
         self._last_setpoint = msg
         self._last_setpoint_host = host
 
