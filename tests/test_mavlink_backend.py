@@ -21,7 +21,7 @@ import pytest
 from controller.types import Command, VehicleState
 from controller.vec3 import cross
 from vehicles.mavlink_backend import MavlinkConfig, MavlinkVehicle, VehicleError
-from vehicles.mavlink_link import LinkError, MavlinkLink, mavlink, parse_signing_key, parse_url
+from vehicles.mavlink_link import LinkError, MavlinkLink, link_load, mavlink, parse_signing_key, parse_url
 from vehicles.mavlink_preflight import PreflightError, PreflightLimits
 from vehicles.sim_autopilot import parse_setpoint
 from vehicles.sim_vehicle import SimVehicleConfig, SimVehicleServer
@@ -151,6 +151,13 @@ def test_urls_and_signing_keys() -> None:
     assert parse_signing_key("my passphrase") == hashlib.sha256(b"my passphrase").digest()
     with pytest.raises(LinkError):
         parse_signing_key("  ")
+
+
+def test_a_telemetry_radio_cannot_carry_a_200_hz_stream() -> None:
+    assert link_load(200.0, 57600) > 1.0
+    assert link_load(30.0, 57600) < 0.85
+    assert link_load(200.0, 921600) < 0.5
+    assert link_load(50.0, 57600, signed=True) > link_load(50.0, 57600)
 
 
 def test_setpoint_ignore_rules() -> None:

@@ -92,6 +92,23 @@ def parse_signing_key(text: str) -> bytes:
     return hashlib.sha256(key.encode("utf-8")).digest()
 
 
+# MAVLink 2 frame sizes [bytes]: 12 header + payload + 2 CRC (+ 13 signature when signed)
+_PAYLOAD_BYTES = {"SET_ATTITUDE_TARGET": 39, "LOCAL_POSITION_NED": 28, "ATTITUDE_QUATERNION": 48, "HEARTBEAT": 9}
+
+
+def link_load(rate_hz: float, baud: int, signed: bool = False) -> float:
+    """Fraction of a serial link's capacity (8N1: 10 bits a byte, both directions counted as
+    sharing one half-duplex radio) used by the setpoint stream plus the two state streams at
+    ``rate_hz`` and 1 Hz heartbeats. Above ~0.8 the link cannot keep up: lower ``--rate``.
+    At 57600 baud, 200 Hz needs 5.5 times the capacity and even 50 Hz 1.4 times (about 30 Hz
+    fits); at 921600 baud (USB/Ethernet-class links) 200 Hz uses a third."""
+    extra = 14 + (13 if signed else 0)
+    streamed = ("SET_ATTITUDE_TARGET", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION")
+    stream = sum(_PAYLOAD_BYTES[m] + extra for m in streamed)
+    bytes_per_s = rate_hz * stream + 2 * (_PAYLOAD_BYTES["HEARTBEAT"] + extra)
+    return bytes_per_s * 10.0 / baud
+
+
 @dataclass
 class LinkStats:
     """Counters of a link (mutable, updated by the link)."""
