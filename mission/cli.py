@@ -291,8 +291,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_example)
 
     from mission.replay_cli import add_replay_parser
+    from mission.replay_rerun import add_rerun_parser
 
-    add_replay_parser(sub)
+    add_rerun_parser(add_replay_parser(sub))
 
     p = sub.add_parser("bench", help="benchmark the controller, the simulator and the Fig. 2 run")
     p.add_argument("--json", metavar="PATH", help="write the figures as JSON")
