@@ -658,19 +658,30 @@ class MavlinkVehicle:
             self._mode_confirmed = self.mode == self._commanded_mode
             self.takeover = None
 
-    def enter_control_mode(self, initial: Command) -> None:
+    def enter_control_mode(self, initial: Command, attempts: int = 3) -> None:
         """Select the mode that obeys the stream: ArduPilot GUIDED_NOGPS; PX4 OFFBOARD after
-        streaming ``initial`` for ``stream_before_mode_s`` + 0.3 s at the control rate."""
+        streaming ``initial`` for ``stream_before_mode_s`` + 0.3 s at the control rate (a
+        temporary refusal — a gap in the stream — is retried after another 0.5 s, up to
+        ``attempts`` times)."""
         self.resume_stream()
         lead = self.profile.stream_before_mode_s
-        if lead > 0.0:
-            period = 1.0 / self.config.rate_hz
-            end = time.monotonic() + lead + 0.3
-            while time.monotonic() < end:
-                self.apply(initial)
-                time.sleep(period)
-        self.set_mode(self.profile.control_mode)
+        for attempt in range(attempts):
+            if lead > 0.0:
+                self._stream_for(initial, lead + 0.3 if attempt == 0 else 0.5)
+            try:
+                self.set_mode(self.profile.control_mode)
+                break
+            except VehicleError:
+                if lead <= 0.0 or attempt == attempts - 1:
+                    raise
         self.apply(initial)
+
+    def _stream_for(self, command: Command, seconds: float) -> None:
+        period = 1.0 / self.config.rate_hz
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.apply(command)
+            time.sleep(period)
 
     def arm(self, limits: PreflightLimits | None = None, wait_s: float = 0.0) -> PreflightReport:
         """Arm after the pre-flight checks pass; raises :class:`PreflightError` with the reasons."""

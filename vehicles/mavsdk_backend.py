@@ -481,24 +481,34 @@ class MavsdkVehicle:
             done.append(f"{name} = {value:g}")
         return done
 
-    def enter_control_mode(self, initial: Command) -> None:
-        """Set ``initial``, let MAVSDK stream it for ``stream_before_mode_s`` + 0.3 s, then
-        ``Offboard.start()``."""
+    def enter_control_mode(self, initial: Command, attempts: int = 3) -> None:
+        """Stream ``initial`` at the control rate for ``stream_before_mode_s`` + 0.3 s, then
+        ``Offboard.start()``; a refusal (the autopilot saw a gap in the stream) is retried after
+        another 0.5 s of streaming, up to ``attempts`` times."""
         msdk = _mavsdk()
         self._streaming = True
         self.watchdog_reason = None
-        self.apply(initial)
         lead = self.profile.stream_before_mode_s + 0.3
-        with self._busy(lead + 3.0):
-            time.sleep(lead)
-            try:
-                self._offboard.start()
-            except msdk.MavsdkError as exc:
-                raise VehicleError(f"offboard start refused: {exc}") from None
+        for attempt in range(attempts):
+            with self._busy(lead + 3.0):
+                self._stream_for(initial, lead if attempt == 0 else 0.5)
+                try:
+                    self._offboard.start()
+                    break
+                except msdk.MavsdkError as exc:
+                    if attempt == attempts - 1:
+                        raise VehicleError(f"offboard start refused: {exc}") from None
         with self._lock:
             self.takeover = None
         self._last_apply = time.monotonic()
         self._in_control = True
+
+    def _stream_for(self, command: Command, seconds: float) -> None:
+        period = 1.0 / self.config.rate_hz
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.apply(command)
+            time.sleep(period)
 
     def arm(self, limits: PreflightLimits | None = None, wait_s: float = 0.0) -> PreflightReport:
         report = self.preflight(limits, wait_s)
