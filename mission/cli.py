@@ -99,11 +99,14 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
 
 def _check_rates(control_rate: float, torque_rate: float | None, physics_step: float) -> None:
-    from mission.scenario import rate_problem
+    from mission.rates import physics_step_problem, torque_rate_problem
 
-    problem = rate_problem(control_rate, torque_rate, physics_step)
+    problem = torque_rate_problem(control_rate, torque_rate)
     if problem is not None:
-        raise UserError(f"{problem[0]}: {problem[1]}")
+        raise UserError(f"--torque-rate: {problem}")
+    problem = physics_step_problem(control_rate, torque_rate, physics_step)
+    if problem is not None:
+        raise UserError(f"physics_step: {problem}")
 
 
 def cmd_bench(args: argparse.Namespace) -> int:

@@ -37,8 +37,8 @@ from mission.mission_model import (
     VehicleSpec,
     WorldSpec,
 )
+from mission.rates import physics_step_problem, torque_rate_problem
 from mission.yaml_source import Document, FileError, Section, load_file, parse_text
-from vehicles.simulator import steps_in
 
 __all__ = [
     "EXAMPLES_DIR",
@@ -434,11 +434,9 @@ def _control(root: Section, vehicle: VehicleSpec) -> ControlSpec:
             raise sec.error(
                 "torque_rate_hz", f"expected null with joint locked (no torque is sent), got {torque_rate:g}"
             )
-        ratio = torque_rate / rate
-        if not math.isfinite(ratio) or round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
-            raise sec.error(
-                "torque_rate_hz", f"expected a whole multiple of control.rate_hz ({rate:g} Hz), got {torque_rate:g}"
-            )
+        problem = torque_rate_problem(rate, torque_rate)
+        if problem is not None:
+            raise sec.error("torque_rate_hz", problem)
     return ControlSpec(rate_hz=rate, torque_rate_hz=torque_rate)
 
 
@@ -446,18 +444,9 @@ def _simulator(root: Section, control: ControlSpec, gains: Gains) -> SimulatorSp
     sec = root.section("simulator")
     _only(sec, ("physics_step", "thrust_disturbance", "seed", "turbulence"))
     step = sec.number("physics_step", positive=True, unit="s")
-    for what, period in (
-        ("control period (1/control.rate_hz)", control.period),
-        ("torque period (1/control.torque_rate_hz)", control.torque_period),
-    ):
-        try:
-            if steps_in(period, step, what) < 1:  # a step longer than the period
-                raise ParameterError("physics_step", "no whole step")
-        except (ParameterError, OverflowError):  # OverflowError: a period/step ratio beyond a float
-            raise sec.error(
-                "physics_step",
-                f"expected a step that divides the {what} = {period:.6g} s into whole steps, got {step:g}",
-            ) from None
+    problem = physics_step_problem(control.rate_hz, control.torque_rate_hz, step)
+    if problem is not None:
+        raise sec.error("physics_step", problem)
     b = sec.number("thrust_disturbance", unit="N")
     limit = gains.dist_bound + gains.proj_margin
     if abs(b) > limit:

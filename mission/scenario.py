@@ -13,6 +13,7 @@ from pathlib import Path
 from controller.params import Gains, ParameterError, VehicleParams
 from controller.references import CircleRef, CompositeRef, FixedDirRef, PointRef, SwingDirRef
 from controller.vec3 import E3, Vec3, cross, dot, norm
+from mission.rates import physics_step_problem, torque_rate_problem
 from mission.yaml_source import Document, FileError, Section, load_file, parse_text
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
@@ -157,9 +158,7 @@ def _parse(doc: Document, name: str) -> Scenario:
 
     events: list[MassEvent] = []
     last_t = -math.inf
-    for i, item in root.items("events", []):
-        esec = root.subsection("events", item)
-        esec.key_path = ("events", i)
+    for _, esec in root.mappings("events", []):
         t = esec.number("t", positive=False, non_negative=True, unit="s")
         if t < last_t:
             raise esec.error("t", f"expected events in time order, {t} comes after {last_t}")
@@ -186,30 +185,14 @@ def _parse(doc: Document, name: str) -> Scenario:
     )
 
 
-def divides(period: float, step: float) -> bool:
-    n = round(period / step)
-    return n >= 1 and abs(n * step - period) <= 1e-9 * period
-
-
-def rate_problem(control_rate: float, torque_rate: float | None, physics_step: float) -> tuple[str, str] | None:
-    """``(key, message)`` when the physics step does not divide the control (or torque) period
-    or the torque rate is not a multiple of the control rate; None when the rates fit."""
-    if not divides(1.0 / control_rate, physics_step):
-        return "physics_step", f"expected a step dividing the control period 1/{control_rate:g} s, got {physics_step}"
-    if torque_rate is not None:
-        k = round(torque_rate / control_rate)
-        if k < 1 or abs(k * control_rate - torque_rate) > 1e-9 * torque_rate:
-            return "torque_rate", f"expected a multiple of the control rate {control_rate:g} Hz, got {torque_rate}"
-        if not divides(1.0 / torque_rate, physics_step):
-            return "physics_step", f"expected a step dividing the torque period 1/{torque_rate:g} s, got {physics_step}"
-    return None
-
-
 def check_rates(sec: Section, control_rate: float, torque_rate: float | None, physics_step: float) -> None:
-    """Raise a file error at the offending key when :func:`rate_problem` finds one."""
-    problem = rate_problem(control_rate, torque_rate, physics_step)
+    """Raise a file error at the offending key when the rates do not fit (mission/rates.py)."""
+    problem = torque_rate_problem(control_rate, torque_rate)
     if problem is not None:
-        raise sec.error(*problem)
+        raise sec.error("torque_rate", problem)
+    problem = physics_step_problem(control_rate, torque_rate, physics_step)
+    if problem is not None:
+        raise sec.error("physics_step", problem)
 
 
 def _one_of(sec: Section, key: str, kinds: tuple[str, ...]) -> tuple[str, Section | None]:

@@ -168,7 +168,7 @@ def test_two_objects_example() -> None:
     assert m.vehicle.max_torque is not None and m.vehicle.max_torque > 0
     assert len(m.tasks) == 2
     assert len({t.pick for t in m.tasks}) == 2
-    assert m.control.torque_ticks_per_control == 5
+    assert m.control.torque_rate_hz is None  # held: 1 kHz costs 5x the logged ticks (see the file)
 
 
 @pytest.mark.parametrize("name", ["pick-and-place", "two-objects"])
@@ -457,7 +457,7 @@ CASES: list[tuple[str, list[Sub], str, str, str]] = [
      "simulator.thrust_disturbance", "thrust_disturbance", "expected |b| <= controller.dist_bound"),
     # rates and steps
     ("torque-rate-not-multiple", [("  torque_rate_hz: 1000", "  torque_rate_hz: 300")], "control.torque_rate_hz",
-     "torque_rate_hz", "expected a whole multiple of control.rate_hz (200 Hz), got 300"),
+     "torque_rate_hz", "expected a whole multiple of the control rate 200 Hz, got 300"),
     ("torque-rate-slower", [("  torque_rate_hz: 1000", "  torque_rate_hz: 100")], "control.torque_rate_hz",
      "torque_rate_hz", "expected a whole multiple"),
     ("physics-step-control", [("  physics_step: 0.001", "  physics_step: 0.003")], "simulator.physics_step",

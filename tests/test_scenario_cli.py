@@ -95,7 +95,7 @@ def test_cli_writes_the_figure(tmp_path: Path) -> None:
     [
         (["sim", "nonexistent-scenario"], "not a shipped scenario"),
         (["sim", "fig2", "--control", "300"], "physics_step"),
-        (["sim", "fig2", "--control", "200", "--torque-rate", "300"], "torque_rate"),
+        (["sim", "fig2", "--control", "200", "--torque-rate", "300"], "--torque-rate"),
         (["sim", "fig2", "--duration", "-1"], "--duration"),
         (["sim", "BAD"], "vehicle.quad_mass"),
     ],

@@ -93,8 +93,10 @@ controller:                 # default: the paper's Fig. 2 gains; any key may be 
 control:
   rate_hz: 200              # Hz, control rate: thrust, angular velocity and torque are computed at
                             #   each tick and held until the next one, as on a real vehicle
-  torque_rate_hz: 1000      # Hz, the joint torque alone recomputed at this faster rate (as a joint
-                            #   servo would); a whole multiple of rate_hz; null: held with the rest
+  torque_rate_hz: null      # Hz, the joint torque alone recomputed at this faster rate (as a joint
+                            #   servo would); a whole multiple of rate_hz; null: held with the rest.
+                            #   1000 tracks the link tighter (spec section 13: 3 mm instead of 1.3 cm
+                            #   on Fig. 2) but logs 5x the ticks: 87 MB and ~3x the wall time here
 
 simulator:                  # the built-in simulator (ignored by other backends)
   physics_step: 0.001       # s, integration step; must divide the control and the torque periods
