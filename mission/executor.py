@@ -172,11 +172,17 @@ class MissionExecutor:
                 if ok:
                     break
                 if outcome.grasp_attempts > prof.grasp_retries:
-                    self.abort(f"grasp of '{obj.name}' failed after {outcome.grasp_attempts} attempts")
-                    return
+                    # Out of tries: ascend, return home and land (the rest of the script below).
+                    # Not self.abort(): called from inside this generator, its abort script was
+                    # never flown (the generator's return ended the mission on the spot).
+                    self._record_abort(f"grasp of '{obj.name}' failed after {outcome.grasp_attempts} attempts")
+                    break
                 up = (grasp_at[0], grasp_at[1], min(cruise, grasp_at[2] + RETRY_ASCENT))
                 yield self._move("retry_ascend", i, up, prof.descent_speed, dirs.descend)
                 yield self._hold("hover", i, prof.hover_time, dirs.descend)
+            if self.progress.aborted:
+                yield self._move("ascend", i, (grasp_at[0], grasp_at[1], cruise), prof.descent_speed, dirs.cruise)
+                break
             self._switch_mass(m.vehicle.tip_mass(obj.mass), "grasp", i)
             yield self._hold("recompute_cm", i, prof.hover_time, dirs.grasp)
             yield self._move("ascend", i, (grasp_at[0], grasp_at[1], cruise), prof.descent_speed, dirs.cruise)
@@ -223,13 +229,16 @@ class MissionExecutor:
         if self._aborting:
             return
         self._aborting = True
-        self.progress.aborted = True
-        self.progress.reason = reason
-        self.emit(self._t, "abort", self.reference.phase.name, self.reference.phase.task, {"reason": reason})
+        self._record_abort(reason)
         self._close_pause(self._t)
         self.reference.warp.set_target(self._t, 0.0)
         self._script = self._abort_script()
         self._stopping = True
+
+    def _record_abort(self, reason: str) -> None:
+        self.progress.aborted = True
+        self.progress.reason = reason
+        self.emit(self._t, "abort", self.reference.phase.name, self.reference.phase.task, {"reason": reason})
 
     def _begin(self, phase: Phase, t: float) -> None:
         self.progress.phases.append(PhaseStats(phase.name, phase.task, t))
