@@ -53,6 +53,8 @@ def add_sim_vehicle_parser(subparsers: Any) -> argparse.ArgumentParser:
         "'--listen udpin:127.0.0.1:PORT'.",
     )
     p.add_argument("--listen", required=True, metavar="URL", help="MAVLink URL, e.g. udpin:127.0.0.1:14550")
+    p.add_argument("--mission", metavar="FILE", help="serve this mission's world (home, stand, objects, turbulence)")
+    p.add_argument("--example", metavar="NAME", help="serve a shipped mission's world (default: pick-and-place)")
     p.add_argument("--autopilot", required=True, choices=("ardupilot", "px4"), help="autopilot to emulate")
     p.add_argument("--stock-params", action="store_true",
                    help="boot with the autopilot's stock parameters (the backend then refuses to arm)")
@@ -67,6 +69,9 @@ def add_sim_vehicle_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--stall-telemetry", type=_stall, metavar="START:DURATION",
                    help="stop the telemetry (not heartbeats) START s after arming for DURATION s")
     p.add_argument("--duration", type=_positive_float, metavar="S", help="exit after S s of vehicle time")
+    p.add_argument("--no-gripper-state", action="store_true",
+                   help="do not report the gripper's state (the runner then confirms grasps by lifting)")
+    p.add_argument("--seed", type=int, metavar="N", help="turbulence seed (default: the mission file's)")
     p.add_argument("--quiet", action="store_true", help="do not print the vehicle's events")
     p.set_defaults(func=cmd_sim_vehicle)
     return p
@@ -74,28 +79,41 @@ def add_sim_vehicle_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def cmd_sim_vehicle(args: argparse.Namespace) -> int:
     """Run the sim vehicle until Ctrl-C / SIGTERM / --duration; 0 on a clean stop, 2 on errors."""
+    from controller.params import ParameterError
+    from mission.mavlink_run import mission_plant_factory
+    from mission.mission_file import example_path, load_mission
+    from mission.yaml_source import FileError
     from vehicles.mavlink_link import LinkError, parse_signing_key
     from vehicles.sim_vehicle import SimVehicleConfig, SimVehicleServer
 
     try:
+        if args.mission is not None and args.example is not None:
+            raise ValueError("give --mission FILE or --example NAME, not both")
+        path = args.mission if args.mission is not None else example_path(args.example or "pick-and-place")
+        mission = load_mission(path)
         key = parse_signing_key(args.signing_key) if args.signing_key is not None else None
         config = SimVehicleConfig(
             autopilot=args.autopilot,
             stock_params=args.stock_params,
             speed=args.speed,
             tick_s=args.tick,
+            vehicle=mission.vehicle.to_params(0.0),
             hover_norm_true=args.hover_thrust,
             joint=args.joint,
             stall_telemetry=args.stall_telemetry,
+            report_gripper=not args.no_gripper_state,
         )
+        factory = mission_plant_factory(mission, args.tick, args.joint, args.seed)
         log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
-        server = SimVehicleServer(args.listen, config, signing_key=key, log=log)
-    except (ValueError, LinkError, OSError) as exc:
+        server = SimVehicleServer(args.listen, config, plant_factory=factory, signing_key=key, log=log)
+    except (ValueError, LinkError, OSError, FileError, ParameterError) as exc:
         return _error(str(exc))
     params = "stock" if args.stock_params else "configured"
     signed = ", signed" if key is not None else ""
+    home = mission.world.home
     print(f"sim vehicle: {args.autopilot} on {args.listen} ({params} parameters, {args.speed:g}x real time"
-          f"{signed}); Ctrl-C to stop", flush=True)  # fmt: skip
+          f"{signed}); world of mission {mission.name}: home ({home[0]:g}, {home[1]:g}, {home[2]:g}) m, "
+          f"{len(mission.world.objects)} object(s); Ctrl-C to stop", flush=True)  # fmt: skip
 
     def on_term(_signum: int, _frame: Any) -> None:
         raise KeyboardInterrupt

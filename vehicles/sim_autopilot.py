@@ -203,11 +203,13 @@ class AutopilotEmulator:
             self.timed_out = True
             self._vz_integral = 0.0
             if self.autopilot == "ardupilot":
-                self._event(t, "setpoint_timeout", "GUID_TIMEOUT: levelling, zero rates, holding altitude")
+                self._event(t, "setpoint_timeout",
+                            f"GUID_TIMEOUT: last setpoint at {sp.time:.3f} s; levelling, zero rates, holding altitude")
             else:
                 act = int(self.params.get("COM_OBL_RC_ACT", 0))
                 target = ap.PX4_OFFBOARD_LOSS_ACTIONS.get(act, "AUTO_LAND")
-                self._event(t, "setpoint_timeout", f"COM_OF_LOSS_T: offboard lost, action {target}")
+                self._event(t, "setpoint_timeout",
+                            f"COM_OF_LOSS_T: last setpoint at {sp.time:.3f} s; offboard lost, action {target}")
                 if target in ("TERMINATE", "DISARM"):
                     self.disarm(t, True, airborne, why=f"offboard loss action {target}")
                     target = "AUTO_LAND"

@@ -54,9 +54,13 @@ from vehicles.sim_world import SimObject, SimWorld, surface_height
 from vehicles.simulator import PlantParams, SimulatedVehicle, rest_state
 
 CRASH_DEPTH_M = 0.05
+"""A link tip this far below the surface under it has hit it too fast to land: a crash."""
 CLEARANCE_M = 0.1
 """Height above its lift-off point the vehicle must reach before a touchdown can be detected."""
-"""A link tip this far below the surface under it has hit it too fast to land: a crash."""
+DESCENT_CLEAR_M_S = 0.1
+"""A descent this fast also counts as having left the surface (touchdown detection armed)."""
+LANDED_DISARM_S = 1.0
+"""Time on the ground in the land mode after which the autopilot disarms (its land detector)."""
 
 
 class Plant(Protocol):
@@ -95,7 +99,9 @@ class SimVehicleConfig:
     start_xy: where the default plant rests (link tip on the ground); objects: what the default
     plant's gripper can pick; joint: "locked" (MAVLink flies the rigid body) or "actuated" (a free
     pendulum: no torque goes over MAVLink); stall_telemetry: (start, duration) [s of vehicle time
-    after arming] during which every message but HEARTBEAT and COMMAND_ACK stops.
+    after arming] during which every message but HEARTBEAT and COMMAND_ACK stops;
+    report_gripper: send the gripper's state (NAMED_VALUE_INT GRIPPER); False emulates a gripper
+    that only acknowledges, so the runner must confirm a grasp by lifting.
     """
 
     autopilot: ap.AutopilotName = "ardupilot"
@@ -112,6 +118,7 @@ class SimVehicleConfig:
     system_id: int = 1
     component_id: int = 1
     stall_telemetry: tuple[float, float] | None = None
+    report_gripper: bool = True
 
     def __post_init__(self) -> None:
         if self.autopilot not in ap.AUTOPILOTS:
@@ -228,6 +235,9 @@ class SimVehicleServer:
         self.setpoints: deque[SetpointRecord] = deque(maxlen=50000)
         self._pending: list[tuple[int, int, float, float]] = []
         self._intervals: dict[str, float] = dict(_DEFAULT_INTERVALS)
+        if not config.report_gripper:
+            self._intervals.pop("NAMED_VALUE_INT", None)
+        self._ground_since: float | None = None
         self._next_due: dict[str, float] = {}
         self._stall_until = -1.0
         self._stall_from: float | None = None
@@ -332,6 +342,7 @@ class SimVehicleServer:
             self._cleared = False
         if self.airborne:
             self._check_touchdown()
+        self._land_detector()
         held = self.gripper.update(self.time, self.plant)
         if held is not None:
             what = "holding an object" if held else "closed on nothing"
@@ -350,7 +361,8 @@ class SimVehicleServer:
     def _check_touchdown(self) -> None:
         s = self.plant.state()
         if not self._cleared:  # no touchdown before having left the surface
-            self._cleared = s.quad_pos[2] > self._liftoff_z + CLEARANCE_M
+            # a vehicle that lifted off its stand and sinks back at a landing speed lands too
+            self._cleared = s.quad_pos[2] > self._liftoff_z + CLEARANCE_M or s.quad_vel[2] < -DESCENT_CLEAR_M_S
             if not self._cleared:
                 return
         if s.quad_vel[2] > 0.05:
@@ -358,7 +370,10 @@ class SimVehicleServer:
         tip = s.load_pos
         surface = surface_height(self.plant.world, tip[0], tip[1])
         emu = self.autopilot
-        if self.plant.land():
+        # a vehicle flying the setpoint stream is the controller's: it hovers at a grasp point
+        # just above a surface rather than landing there (the autopilot's land detector waits)
+        flying_stream = emu.armed and emu.in_control_mode() and not emu.timed_out
+        if not flying_stream and self.plant.land():
             emu.events.append(SimEvent(self.time, "touchdown", f"at {-s.quad_vel[2]:.2f} m/s"))
             if emu.mode in ("LAND", "AUTO_LAND"):
                 emu.disarm(self.time, True, False, why="landed")
@@ -366,6 +381,19 @@ class SimVehicleServer:
             self.crashed = True
             emu.events.append(SimEvent(self.time, "crash", f"hit the surface at {-s.quad_vel[2]:.2f} m/s"))
             emu.disarm(self.time, True, False, why="crashed")
+
+    def _land_detector(self) -> None:
+        """Disarm after LANDED_DISARM_S on the ground in the land mode (ArduPilot LAND, PX4
+        AUTO_LAND), as both autopilots' land detectors do."""
+        emu = self.autopilot
+        if not (emu.armed and emu.mode == self.profile.land_mode and not self.airborne):
+            self._ground_since = None
+            return
+        if self._ground_since is None:
+            self._ground_since = self.time
+        elif self.time - self._ground_since >= LANDED_DISARM_S:
+            emu.disarm(self.time, True, False, why="landed")
+            self._ground_since = None
 
     # -- incoming ------------------------------------------------------------------------------
     def _drain(self) -> None:
@@ -471,8 +499,15 @@ class SimVehicleServer:
             self.gripper.grab(t)
             self.autopilot.events.append(SimEvent(t, "gripper", "grab"))
         elif action == mavlink.GRIPPER_ACTION_RELEASE:
+            held = getattr(self.plant, "held_object", None)
             dropped = self.gripper.release(self.plant)
-            what = "released the object" if dropped else "released (empty)"
+            what = "released (empty)"
+            if dropped:
+                where = getattr(self.plant, "object_position", None)
+                at = where(held) if where is not None and held is not None else None
+                what = "released the object"
+                if at is not None:
+                    what = f"released {held} at ({at[0]:.4f}, {at[1]:.4f}, {at[2]:.4f})"
             self.autopilot.events.append(SimEvent(t, "release", what))
         else:
             return UNSUPPORTED, ""
@@ -537,7 +572,7 @@ class SimVehicleServer:
         )
 
     def _send_gripper_state(self) -> None:
-        if self.time >= self._stall_until:
+        if self.config.report_gripper and self.time >= self._stall_until:
             self.link.send(self.link.mav.named_value_int_encode(self._time_ms(), b"GRIPPER", self.gripper.code))
 
     def _emit_telemetry(self) -> None:
@@ -600,6 +635,8 @@ class SimVehicleServer:
             self.link.send(mav.debug_vect_encode(b"LINK_N", int(self.time * 1e6), *enu_to_ned(n)))
             msg = mav.debug_vect_encode(b"LINK_W", int(self.time * 1e6), *enu_to_ned(w))
         elif name == "NAMED_VALUE_INT":
+            if not self.config.report_gripper:
+                return
             msg = mav.named_value_int_encode(ms, b"GRIPPER", self.gripper.code)
         else:
             return
