@@ -1,0 +1,282 @@
+"""The mission's smooth references (mission/trajectory.py): the septic rest-to-rest profile, straight
+segments, link-direction blends, the time warp behind the tolerance gate and the chain rule that
+composes them. Derivatives are checked against finite differences of the next-lower derivative."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import pytest
+
+from controller.references import Derivs
+from mission.trajectory import (
+    DEFAULT_MAX_ACC,
+    SEPTIC_PEAK_ACC,
+    SEPTIC_PEAK_SPEED,
+    WARP_BANDWIDTH,
+    DirectionBlend,
+    Segment,
+    TimeWarp,
+    segment_duration,
+    septic,
+    warp_derivs,
+)
+
+H = 1e-5  # finite-difference step
+
+
+def central(f: Callable[[float], np.ndarray], x: float, h: float = H) -> np.ndarray:
+    return (f(x + h) - f(x - h)) / (2.0 * h)
+
+
+def vec(v: Sequence[float]) -> np.ndarray:
+    return np.asarray(v, dtype=float)
+
+
+def check_derivs(derivs: Callable[[float], Sequence[Sequence[float] | float]], xs: Sequence[float],
+                 h: float = H, rtol: float = 1e-6, atol: float = 1e-7) -> None:
+    """d_{k+1}(x) equals the central difference of d_k at x, k = 0..2."""
+    for x in xs:
+        d = [vec(np.atleast_1d(v)) for v in derivs(x)]
+        for k in range(3):
+            fd = central(lambda y, k=k: vec(np.atleast_1d(derivs(y)[k])), x, h)
+            scale = max(1.0, float(np.max(np.abs(d[k + 1]))))
+            assert np.allclose(fd, d[k + 1], rtol=rtol, atol=atol * scale), (x, k, fd, d[k + 1])
+
+
+# -- septic ------------------------------------------------------------------------------------
+
+
+def test_septic_derivatives_match_finite_differences() -> None:
+    check_derivs(septic, np.linspace(0.01, 0.99, 37))
+
+
+def test_septic_is_rest_to_rest_and_clamped() -> None:
+    assert septic(0.0) == (0.0, 0.0, 0.0, 0.0)
+    assert septic(1.0) == (1.0, 0.0, 0.0, 0.0)
+    assert septic(-0.5) == (0.0, 0.0, 0.0, 0.0)
+    assert septic(1.5) == (1.0, 0.0, 0.0, 0.0)
+    # the formulas themselves vanish to order 3 at both ends (a C^3 join with a rest)
+    for u in (1e-4, 1.0 - 1e-4):
+        s = septic(u)
+        end = 0.0 if u < 0.5 else 1.0
+        assert abs(s[0] - end) < 1e-12 and abs(s[1]) < 1e-9 and abs(s[2]) < 1e-5 and abs(s[3]) < 0.1
+
+
+def test_septic_is_monotone_and_its_peaks_match_the_constants() -> None:
+    u = np.linspace(0.0, 1.0, 20001)
+    vals = np.array([septic(x) for x in u])
+    assert np.all(np.diff(vals[:, 0]) >= -1e-14)
+    assert np.all(vals[:, 1] >= 0.0)
+    assert vals[:, 1].max() == pytest.approx(SEPTIC_PEAK_SPEED, rel=1e-9)
+    peak_acc = np.abs(vals[:, 2]).max()
+    assert peak_acc <= SEPTIC_PEAK_ACC
+    assert peak_acc == pytest.approx(SEPTIC_PEAK_ACC, rel=1e-4)
+
+
+# -- segments ----------------------------------------------------------------------------------
+
+
+def test_segment_derivatives_match_finite_differences() -> None:
+    seg = Segment((1.0, -0.5, 1.0), (-0.8, 0.8, 0.4), 6.0)
+    check_derivs(seg.derivatives, np.linspace(0.05, 5.95, 31))
+
+
+def test_segment_ends_at_rest_on_its_end_points() -> None:
+    seg = Segment((1.0, -0.5, 1.0), (-0.8, 0.8, 0.4), 6.0)
+    p0 = seg.derivatives(0.0)
+    p1 = seg.derivatives(6.0)
+    assert p0 == ((1.0, -0.5, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    assert np.allclose(p1[0], (-0.8, 0.8, 0.4), atol=1e-15)
+    assert all(v == (0.0, 0.0, 0.0) for v in p1[1:])
+    assert seg.derivatives(9.0)[0] == seg.derivatives(6.0)[0]
+    hold = Segment((0.2, 0.3, 0.4), (0.2, 0.3, 0.4), 0.0)
+    assert hold.derivatives(1.0) == ((0.2, 0.3, 0.4), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
+@pytest.mark.parametrize(("distance", "speed", "acc"), [
+    (0.6, 0.15, DEFAULT_MAX_ACC),   # a descent: speed-limited
+    (1.9, 0.5, DEFAULT_MAX_ACC),    # a transit: speed-limited
+    (0.05, 0.5, DEFAULT_MAX_ACC),   # a short hop: acceleration-limited
+    (2.0, 3.0, 0.2),                # acceleration-limited
+])
+def test_segment_duration_respects_speed_and_acceleration_limits(distance: float, speed: float, acc: float) -> None:
+    T = segment_duration(distance, speed, acc)
+    seg = Segment((0.0, 0.0, 0.0), (distance, 0.0, 0.0), T)
+    ts = np.linspace(0.0, T, 4001)
+    v = max(abs(seg.derivatives(t)[1][0]) for t in ts)
+    a = max(abs(seg.derivatives(t)[2][0]) for t in ts)
+    assert v <= speed * (1.0 + 1e-9)
+    assert a <= acc * (1.0 + 1e-9)
+    # the shortest such segment: one of the two limits is reached
+    assert max(v / speed, a / acc) > 0.999
+
+
+def test_segment_duration_of_nothing_is_zero() -> None:
+    assert segment_duration(0.0, 0.5) == 0.0
+
+
+# -- direction blends --------------------------------------------------------------------------
+
+BLENDS = [
+    DirectionBlend((0.0, 0.0, 1.0), (0.6, 0.0, 0.8), 2.0),
+    DirectionBlend((0.0, 0.28, 0.96), (-0.36, 0.0, math.sqrt(1.0 - 0.36**2)), 1.5),
+    DirectionBlend((0.0, 0.0, 1.0), (0.0, 0.0, -1.0), 2.0),  # opposite: any perpendicular axis
+]
+
+
+@pytest.mark.parametrize("blend", BLENDS, ids=["tilt-x", "general", "opposite"])
+def test_direction_blend_derivatives_match_finite_differences(blend: DirectionBlend) -> None:
+    check_derivs(blend.derivatives, np.linspace(0.02, blend.duration - 0.02, 29))
+
+
+@pytest.mark.parametrize("blend", BLENDS, ids=["tilt-x", "general", "opposite"])
+def test_direction_blend_stays_unit_and_ends_at_rest(blend: DirectionBlend) -> None:
+    for u in np.linspace(-0.5, blend.duration + 0.5, 301):
+        n, n1, n2, n3 = (vec(v) for v in blend.derivatives(u))
+        assert abs(np.linalg.norm(n) - 1.0) < 1e-12
+        # d/dt |n|^2 = 0 and its derivatives: n.n' = 0, n.n'' + |n'|^2 = 0, n.n''' + 3 n'.n'' = 0
+        assert abs(n @ n1) < 1e-12
+        assert abs(n @ n2 + n1 @ n1) < 1e-10
+        assert abs(n @ n3 + 3.0 * (n1 @ n2)) < 1e-9
+    start, end = blend.derivatives(0.0), blend.derivatives(blend.duration)
+    assert np.allclose(start[0], blend.start, atol=1e-15)
+    assert np.allclose(end[0], blend.end, atol=1e-12)
+    for d in (start, end):
+        assert all(np.allclose(v, 0.0, atol=0.0) for v in d[1:])
+
+
+def test_direction_blend_rotates_in_the_plane_of_its_end_points() -> None:
+    blend = BLENDS[0]
+    normal = np.cross(blend.start, blend.end)
+    for u in np.linspace(0.0, blend.duration, 41):
+        assert abs(vec(blend.derivatives(u)[0]) @ normal) < 1e-12
+
+
+# -- the time warp -----------------------------------------------------------------------------
+
+
+def sampler(events: Sequence[tuple[float, float]]) -> Callable[[float], tuple[float, float, float, float]]:
+    """sigma(t) of a warp started at 0 whose target changes at the given (time, target) pairs;
+    each call replays the history on a fresh warp, so that samples do not depend on each other."""
+
+    def sample(t: float) -> tuple[float, float, float, float]:
+        w = TimeWarp(0.0)
+        for te, target in events:
+            if te > t:
+                break
+            w.set_target(te, target)
+        return w.sample(t)
+
+    return sample
+
+
+EVENTS = [(2.0, 0.0), (2.4, 1.0), (4.0, 0.0), (6.0, 1.0)]
+
+
+def test_time_warp_sample_derivatives_match_finite_differences() -> None:
+    sample = sampler(EVENTS)
+    ts = [t for t in np.linspace(0.05, 8.0, 60) if all(abs(t - te) > 1e-2 for te, _ in EVENTS)]
+    check_derivs(sample, ts, h=1e-4, rtol=1e-5, atol=1e-5)
+
+
+def test_time_warp_is_c3_across_set_target() -> None:
+    """(sigma, sigma', sigma'', sigma''') are continuous at every target change: the jump over an
+    interval 2 eps around it is what eps times the largest next derivative explains (sigma'''' jumps
+    by omega^3 at most)."""
+    sample = sampler(EVENTS)
+    eps = 1e-6
+    bound4 = 2.0 * WARP_BANDWIDTH**3
+    for te, _ in EVENTS:
+        before = np.array(sample(te - eps))
+        at = np.array(sample(te))
+        after = np.array(sample(te + eps))
+        nxt = np.append(np.maximum(np.abs(before[1:]), np.abs(after[1:])), bound4)
+        for k in range(4):
+            assert abs(after[k] - before[k]) <= 2.0 * eps * nxt[k] * 1.01 + 1e-9, (te, k, before, after)
+            assert abs(at[k] - before[k]) <= eps * nxt[k] * 1.01 + 1e-9, (te, k)
+
+
+def test_set_target_keeps_the_sample_at_the_switch() -> None:
+    w = TimeWarp(0.0)
+    w.set_target(1.0, 0.0)
+    x = w.sample(1.7)
+    w.set_target(1.7, 1.0)
+    assert w.sample(1.7) == x
+    assert w.state == x
+
+
+def test_time_warp_stops_smoothly_without_reversing() -> None:
+    """From full speed, a stop halts progress after about 3/omega of nominal time and never runs
+    it backwards (the descent never climbs back)."""
+    w = TimeWarp(0.0)
+    w.set_target(1.0, 0.0)
+    ts = np.linspace(1.0, 5.0, 801)
+    xs = np.array([w.sample(t) for t in ts])
+    assert np.all(xs[:, 1] >= -1e-12)
+    assert np.all(np.diff(xs[:, 0]) >= -1e-12)
+    assert xs[-1, 0] - 1.0 == pytest.approx(3.0 / WARP_BANDWIDTH, rel=1e-4)
+    assert xs[-1, 1] < 1e-4
+    w.commit(8.0)
+    assert w.stopped
+
+
+def test_time_warp_restart_reaches_full_speed_and_snaps_to_steady() -> None:
+    w = TimeWarp(0.0)
+    w.set_target(0.5, 0.0)
+    w.commit(4.0)
+    w.set_target(4.0, 1.0)
+    assert w.sample(4.0)[1] < 1e-3
+    dt = 0.005
+    t = 4.0
+    while t < 12.0:
+        t += dt
+        w.commit(t)
+    assert w.state[1:] == (1.0, 0.0, 0.0)
+    sigma = w.state[0]
+    assert w.sample(t + 2.0) == (sigma + 2.0, 1.0, 0.0, 0.0)
+
+
+def test_commit_does_not_change_later_samples() -> None:
+    w1, w2 = TimeWarp(0.0), TimeWarp(0.0)
+    for w in (w1, w2):
+        w.set_target(1.0, 0.0)
+    for k in range(1, 200):
+        w2.commit(1.0 + k * 0.005)
+    for t in (2.0, 2.5, 3.0):
+        assert np.allclose(w1.sample(t), w2.sample(t), rtol=1e-12, atol=1e-12)
+
+
+# -- the chain rule ----------------------------------------------------------------------------
+
+
+def composed(path: Callable[[float], Derivs], warp: Callable[[float], tuple[float, float, float, float]]
+             ) -> Callable[[float], Derivs]:
+    return lambda t: warp_derivs(path(warp(t)[0]), warp(t))
+
+
+def test_warp_derivs_chain_rule_with_an_analytic_warp() -> None:
+    def warp(t: float) -> tuple[float, float, float, float]:
+        return (t + 0.3 * math.sin(t), 1.0 + 0.3 * math.cos(t), -0.3 * math.sin(t), -0.3 * math.cos(t))
+
+    blend = DirectionBlend((0.0, 0.0, 1.0), (0.6, 0.0, 0.8), 3.0)
+    check_derivs(composed(blend.derivatives, warp), np.linspace(0.1, 2.5, 25), h=1e-5, rtol=1e-5, atol=1e-6)
+
+
+def test_warp_derivs_chain_rule_with_the_time_warp() -> None:
+    """path(sigma(t)) through a gate-like pause: its derivatives in t are the finite differences
+    of the lower ones, for a straight segment and for a direction blend."""
+    sample = sampler(EVENTS)
+    seg = Segment((1.0, 0.5, 1.0), (1.0, 0.5, 0.4), 6.0)
+    blend = DirectionBlend((0.0, 0.0, 1.0), (0.0, 0.6, 0.8), 6.0)
+    ts = [t for t in np.linspace(0.1, 7.5, 40) if all(abs(t - te) > 1e-2 for te, _ in EVENTS)]
+    for path in (seg.derivatives, blend.derivatives):
+        check_derivs(composed(path, sample), ts, h=1e-4, rtol=1e-5, atol=1e-5)
+
+
+def test_warp_derivs_at_full_speed_is_the_path() -> None:
+    seg = Segment((0.0, 0.0, 1.0), (1.0, 2.0, 1.0), 5.0)
+    p = seg.derivatives(2.0)
+    assert warp_derivs(p, (2.0, 1.0, 0.0, 0.0)) == p
