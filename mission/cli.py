@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from controller.params import ParameterError
+from logs.errors import LogError
 from mission.yaml_source import FileError
 from vehicles.simulator import SimulationDivergedError
 
@@ -198,7 +199,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     mission, path = _load_mission_arg(args)
     if args.backend != "sim":
-        raise UserError(f"--backend {args.backend}: not available in this build (sim only)")
+        return _run_mavlink(args, mission, path)
     seed = args.seed if args.seed is not None else mission.simulator.seed
     if seed < 0:
         raise UserError(f"--seed: expected an integer >= 0, got {seed}")
@@ -234,6 +235,37 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.json:
         write_json(args.json, result.summary)
     return result.exit_code
+
+
+def _run_mavlink(args: argparse.Namespace, mission: Any, path: Path) -> int:
+    """``run --backend mavlink|mavsdk``: the MAVLink run path (mission/mavlink_run.py)."""
+    from logs.scene import SceneMarker
+    from mission.mavlink_run import RunError, run_over_mavlink
+    from mission.run_log import RunLog
+
+    print(f"mission {mission.name}: {len(mission.tasks)} task(s), joint {mission.vehicle.joint}, "
+          f"backend {args.backend}, {args.connect}", flush=True)
+    log_path = None if args.no_log else (Path(args.log) if args.log else default_log_path(mission.name))
+
+    def open_log(settings: dict[str, Any]) -> Any:
+        if log_path is None:
+            return None
+        markers = [SceneMarker(o.name, o.position, "pick") for o in mission.world.objects]
+        markers += [SceneMarker(t.name, t.position, "drop") for t in mission.world.targets]
+        return RunLog.open(log_path, backend=args.backend, seed=None, name=mission.name, parameters=mission,
+                           source_file=path, markers=markers, backend_settings=settings)
+
+    try:
+        code, summary = run_over_mavlink(args, mission, path, open_log, ProgressPrinter(len(mission.tasks)))
+    except RunError as exc:
+        raise UserError(str(exc)) from None
+    if summary is not None:
+        print_mission_summary(summary)
+        if log_path is not None:
+            print(f"log written to {log_path}")
+        if args.json:
+            write_json(args.json, summary)
+    return code
 
 
 def cmd_check(args: argparse.Namespace) -> int:
@@ -276,13 +308,17 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="fly a pick-and-place mission (built-in simulator by default)")
     p.add_argument("mission", nargs="?", help="the mission YAML file")
     p.add_argument("--example", metavar="NAME", help="run a mission shipped with the package (see 'example')")
-    p.add_argument("--backend", default="sim", choices=("sim",), help="vehicle backend (default: sim)")
+    p.add_argument("--backend", default="sim", choices=("sim", "mavlink", "mavsdk"),
+                   help="vehicle backend: sim (default), mavlink (pymavlink: ArduPilot/PX4), mavsdk (MAVSDK 4: PX4)")
     p.add_argument("--seed", type=int, help="simulator seed (default: the mission file's)")
     p.add_argument("--speed", choices=("max", "realtime"), default="max",
                    help="max: as fast as possible (default with the simulator); realtime: paced by the wall clock")
     p.add_argument("--json", metavar="PATH", help="write the summary as JSON")
     p.add_argument("--log", metavar="FILE.mcap", help="MCAP log path (default: logs-out/<UTC time>-<mission>.mcap)")
     p.add_argument("--no-log", action="store_true", help="do not write a log")
+    from mission.mavlink_cli import add_mavlink_arguments, add_sim_vehicle_parser
+
+    add_mavlink_arguments(p)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("check", help="validate a mission file without flying")
@@ -292,6 +328,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("example", help="list the shipped missions, or print one (to copy and edit)")
     p.add_argument("name", nargs="?", help="the example's name")
     p.set_defaults(func=cmd_example)
+
+    add_sim_vehicle_parser(sub)
 
     from mission.replay_cli import add_replay_parser
     from mission.replay_rerun import add_rerun_parser
@@ -314,7 +352,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (FileError, UserError) as exc:
         print(f"aeromanip: error: {exc}", file=sys.stderr)
         return 2
-    except ParameterError as exc:
+    except (ParameterError, LogError) as exc:
         print(f"aeromanip: error: {exc}", file=sys.stderr)
         return 2
     except SimulationDivergedError as exc:

@@ -40,6 +40,12 @@ LANDING_WAIT = 5.0
 RETRY_ASCENT = 0.3
 # Longest link-direction blend at the start of a phase [s].
 DIRECTION_BLEND_TIME = 2.0
+# Grasp confirmation by lifting (a vehicle that reports no gripper state): height [m] and speed
+# [m/s] of the slow lift after the mass switch, and the share of the object's weight (capped at
+# the estimator's range) by which b_hat may move before the grasp counts as missed.
+LIFT_CHECK_HEIGHT = 0.08
+LIFT_CHECK_SPEED = 0.04
+LIFT_CHECK_FRACTION = 0.5
 
 
 @dataclass
@@ -105,8 +111,11 @@ class MissionExecutor:
     the state at the tick; read :attr:`reference` and :attr:`controller` for the tick."""
 
     def __init__(self, mission: Mission, vehicle: Any, controller: DecoupledController, t0: float,
-                 emit: EventSink) -> None:
+                 emit: EventSink, lift_check: bool = False) -> None:
         self.mission = mission
+        self.lift_check = lift_check
+        self.dist_est = 0.0
+        """b_hat at the current tick (set by the runner; read by the lift check)."""
         self.vehicle = vehicle
         self.controller = controller
         self.emit = emit
@@ -169,6 +178,8 @@ class MissionExecutor:
                 ok = bool(self.vehicle.grasp())
                 self.emit(self._t, "grasp_result", "grasp", i, {"object": obj.name, "success": ok,
                                                                "attempt": outcome.grasp_attempts})
+                if ok and self.lift_check:
+                    ok = yield from self._lift_check(obj, i, grasp_at)
                 if ok:
                     break
                 if outcome.grasp_attempts > prof.grasp_retries:
@@ -183,7 +194,8 @@ class MissionExecutor:
             if self.progress.aborted:
                 yield self._move("ascend", i, (grasp_at[0], grasp_at[1], cruise), prof.descent_speed, dirs.cruise)
                 break
-            self._switch_mass(m.vehicle.tip_mass(obj.mass), "grasp", i)
+            if not self.lift_check:
+                self._switch_mass(m.vehicle.tip_mass(obj.mass), "grasp", i)
             yield self._hold("recompute_cm", i, prof.hover_time, dirs.grasp)
             yield self._move("ascend", i, (grasp_at[0], grasp_at[1], cruise), prof.descent_speed, dirs.cruise)
             release_at = m.release_point(target)
@@ -205,6 +217,26 @@ class MissionExecutor:
         yield self._move("return_home", None, (home[0], home[1], cruise), prof.cruise_speed, dirs.cruise)
         yield self._hold("hover", None, prof.hover_time, dirs.cruise)
         yield self._move("land", None, home, prof.descent_speed, dirs.cruise)
+
+    def _lift_check(self, obj: Any, i: int, grasp_at: Vec3) -> Generator[Phase, None, bool]:
+        """Confirm a grasp the vehicle cannot report: switch the mass, lift slowly and check that
+        b_hat stays within the bound (a missed grasp drives it towards the object's weight); on
+        a mismatch switch back and open the gripper (the caller descends and retries)."""
+        m = self.mission
+        before = self.dist_est
+        self._switch_mass(m.vehicle.tip_mass(obj.mass), "grasp", i)
+        up = (grasp_at[0], grasp_at[1], grasp_at[2] + LIFT_CHECK_HEIGHT)
+        yield self._move("lift_check", i, up, LIFT_CHECK_SPEED, m.profile.link_dir.grasp)
+        yield self._hold("lift_check", i, m.profile.hover_time, m.profile.link_dir.grasp)
+        gains = self.controller.gains
+        bound = LIFT_CHECK_FRACTION * min(obj.mass * m.vehicle.gravity, gains.dist_bound + gains.proj_margin)
+        held = abs(self.dist_est - before) <= bound
+        self.emit(self._t, "grasp_check", "lift_check", i, {"object": obj.name, "held": held, "dist_est": self.dist_est,
+                                                           "dist_est_before": before, "bound": bound})
+        if not held:
+            self._switch_mass(m.vehicle.tip_mass(0.0), "grasp_check", i)
+            self.vehicle.release()
+        return held
 
     def _abort_script(self) -> Generator[Phase, None, None]:
         m = self.mission

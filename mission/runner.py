@@ -21,6 +21,8 @@ from vehicles.simulator import PlantParams, SimulatedVehicle, rest_state
 from vehicles.turbulence import GroundTurbulence
 
 EventHook = Callable[[float, str, "str | None", "int | None", dict[str, Any]], None]
+StopCheck = Callable[[float, VehicleState], "str | None"]
+"""Per-tick failsafe check of a real vehicle: a reason ends the run (aborted) at once."""
 
 # A mission that has not ended after this many seconds beyond its nominal length is aborted.
 MISSION_OVERRUN_LIMIT = 300.0
@@ -103,8 +105,14 @@ def run_mission(
     recorder: TickRecorder | None = None,
     on_event: EventHook | None = None,
     backend: str = "sim",
+    stop_check: StopCheck | None = None,
+    lift_check: bool = False,
 ) -> MissionResult:
-    """Fly ``mission`` on ``vehicle`` (default: the built-in simulator) until it lands or aborts."""
+    """Fly ``mission`` on ``vehicle`` (default: the built-in simulator) until it lands or aborts.
+
+    ``stop_check(t, state)`` (MAVLink backends) runs first at every tick; a reason it returns
+    ends the run there, aborted with that reason (the check has made the vehicle safe).
+    ``lift_check``: confirm each grasp by lifting (a vehicle that reports no gripper state)."""
     wall0 = time.perf_counter()
     if vehicle is None:
         vehicle = build_simulator(mission, seed)
@@ -116,7 +124,7 @@ def run_mission(
             on_event(t, kind, phase, task, data)
 
     t0 = vehicle.time
-    ex = MissionExecutor(mission, vehicle, ctrl, t0, emit)
+    ex = MissionExecutor(mission, vehicle, ctrl, t0, emit, lift_check=lift_check)
     nominal = sum(p.duration for p in [ex.reference.phase])
     deadline = t0 + MISSION_OVERRUN_LIMIT + _nominal_length(mission)
     peaks = _Peaks()
@@ -124,6 +132,12 @@ def run_mission(
     while True:
         t = vehicle.time
         state = vehicle.state()
+        if stop_check is not None:
+            reason = stop_check(t, state)
+            if reason is not None:
+                ex.progress.aborted, ex.progress.reason = True, reason
+                break
+        ex.dist_est = dist_est
         ex.update(t, state)
         if ex.done:
             break
