@@ -238,6 +238,7 @@ class SimVehicleServer:
         if not config.report_gripper:
             self._intervals.pop("NAMED_VALUE_INT", None)
         self._ground_since: float | None = None
+        self._armed_before = False
         self._next_due: dict[str, float] = {}
         self._stall_until = -1.0
         self._stall_from: float | None = None
@@ -325,7 +326,7 @@ class SimVehicleServer:
         for seq, boot_ms, thrust, recv in self._pending:
             self.setpoints.append(SetpointRecord(seq, boot_ms, thrust, recv, host_now))
         self._pending.clear()
-        was_armed, was_airborne = emu.armed, self.airborne
+        was_airborne = self.airborne
         state = self.plant.state()
         tip = state.load_pos
         emu.height_agl = tip[2] - surface_height(self.plant.world, tip[0], tip[1])
@@ -348,7 +349,9 @@ class SimVehicleServer:
             what = "holding an object" if held else "closed on nothing"
             emu.events.append(SimEvent(self.time, "grasp" if held else "grasp_missed", what))
             self._send_gripper_state()
-        if emu.armed and not was_armed and self.config.stall_telemetry is not None:
+        # arming happens while draining the link, between ticks: compare with the previous tick
+        just_armed, self._armed_before = emu.armed and not self._armed_before, emu.armed
+        if just_armed and self.config.stall_telemetry is not None:
             start, self._stall_length = self.config.stall_telemetry
             self._stall_from = self.time + start
         if self._stall_from is not None and self.time >= self._stall_from:

@@ -1,0 +1,294 @@
+"""Missions over MAVLink, end to end through the command line: ``aeromanip sim-vehicle`` in one
+process and ``aeromanip run --backend mavlink|mavsdk`` in another, over loopback UDP (127.0.0.1,
+free ports), as the README's dry run pairs them. The sim vehicle runs faster than real time; the
+runner paces on the vehicle's clock.
+
+The flown mission is the pick-and-place example shortened (lower cruise, faster legs) and
+without ground turbulence, so that a run takes ~10 s of wall time."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+
+from logs.reader import LogReader
+from mission.cli import main
+from mission.mission_file import example_path, load_mission
+from vehicles.mavlink_link import MavlinkLink, mavlink, parse_signing_key
+
+REPO = Path(__file__).resolve().parents[1]
+SPEED = 4.0
+ENV = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+EVENT = re.compile(r"^\[\s*([0-9.]+)\] (\w+): (.*)$")
+PROGRESS = re.compile(r"^\[\s*([0-9.]+) s\] (.*)$")
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def short_mission(tmp_path: Path) -> Path:
+    """The pick-and-place example, shortened and without turbulence."""
+    text = example_path("pick-and-place").read_text(encoding="utf-8")
+    for old, new in (("force_std: 0.3", "force_std: 0.0"), ("cruise_altitude: 1.0", "cruise_altitude: 0.8"),
+                     ("cruise_speed: 0.5", "cruise_speed: 0.8"), ("descent_speed: 0.15", "descent_speed: 0.25"),
+                     ("hover_time: 1.0", "hover_time: 0.5")):  # fmt: skip
+        assert old in text
+        text = text.replace(old, new)
+    path = tmp_path / "short.yaml"
+    path.write_text(text, encoding="utf-8")
+    load_mission(path)
+    return path
+
+
+class Proc:
+    """A child process whose output lines are collected by threads (no pipe can fill up)."""
+
+    def __init__(self, args: list[str]) -> None:
+        self.popen = subprocess.Popen([sys.executable, "-m", "mission.cli", *args], cwd=REPO, env=ENV,
+                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+        self.out: list[str] = []
+        self.err: list[str] = []
+        self._threads = [threading.Thread(target=self._pump, args=(s, d), daemon=True)
+                         for s, d in ((self.popen.stdout, self.out), (self.popen.stderr, self.err))]  # fmt: skip
+        for t in self._threads:
+            t.start()
+
+    @staticmethod
+    def _pump(stream: object, dest: list[str]) -> None:
+        for line in stream:  # type: ignore[attr-defined]
+            dest.append(line.rstrip("\n"))
+
+    def wait_line(self, pattern: str, timeout: float, stream: str = "out") -> str | None:
+        lines = self.out if stream == "out" else self.err
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for line in list(lines):
+                if re.search(pattern, line):
+                    return line
+            if self.popen.poll() is not None and not any(t.is_alive() for t in self._threads):
+                break
+            time.sleep(0.02)
+        return next((line for line in list(lines) if re.search(pattern, line)), None)
+
+    def wait(self, timeout: float) -> int:
+        code = self.popen.wait(timeout=timeout)
+        for t in self._threads:
+            t.join(timeout=5.0)
+        return code
+
+    def stop(self) -> None:
+        if self.popen.poll() is None:
+            self.popen.send_signal(signal.SIGTERM)
+            try:
+                self.popen.wait(timeout=10.0)
+            except subprocess.TimeoutExpired:
+                self.popen.kill()
+                self.popen.wait()
+        for t in self._threads:
+            t.join(timeout=5.0)
+
+    def events(self) -> list[tuple[float, str, str]]:
+        """The sim vehicle's event lines (stderr): (vehicle time, kind, detail)."""
+        found = []
+        for line in list(self.err):
+            m = EVENT.match(line)
+            if m:
+                found.append((float(m.group(1)), m.group(2), m.group(3)))
+        return found
+
+
+@pytest.fixture
+def procs() -> Iterator[Callable[[list[str]], Proc]]:
+    started: list[Proc] = []
+
+    def start(args: list[str]) -> Proc:
+        p = Proc(args)
+        started.append(p)
+        return p
+
+    yield start
+    for p in reversed(started):
+        p.stop()
+
+
+def sim_vehicle(procs: Callable[[list[str]], Proc], autopilot: str, mission: Path | None, *extra: str
+                ) -> tuple[Proc, int]:
+    port = free_port()
+    args = ["sim-vehicle", "--listen", f"udpin:127.0.0.1:{port}", "--autopilot", autopilot, "--speed", str(SPEED)]
+    if mission is not None:
+        args += ["--mission", str(mission)]
+    sv = procs([*args, *extra])
+    assert sv.wait_line(r"^sim vehicle: ", 20.0) is not None, sv.err
+    return sv, port
+
+
+def connect_args(backend: str, port: int) -> list[str]:
+    url = f"udpout://127.0.0.1:{port}" if backend == "mavsdk" else f"udpout:127.0.0.1:{port}"
+    return ["--backend", backend, "--connect", url]
+
+
+def one_line_error(text: str) -> str:
+    lines = [line for line in text.splitlines() if line.strip()]
+    assert len(lines) == 1 and "Traceback" not in text, text
+    return lines[0]
+
+
+# -- refusals before connecting -------------------------------------------------------------------
+def test_an_actuated_mission_is_refused_over_mavlink(capsys) -> None:
+    code = main(["run", "--example", "two-objects", "--backend", "mavlink", "--connect", "udpout:127.0.0.1:9",
+                 "--arm", "--no-log"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "joint must be locked" in one_line_error(err)
+
+
+def test_mavsdk_refuses_a_signing_key(capsys) -> None:
+    code = main(["run", "--example", "pick-and-place", "--backend", "mavsdk", "--connect", "udpout://127.0.0.1:9",
+                 "--signing-key", "secret", "--arm", "--no-log"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "cannot sign" in one_line_error(err)
+
+
+def test_no_vehicle_is_a_one_line_error(capsys) -> None:
+    code = main(["run", "--example", "pick-and-place", "--backend", "mavlink", "--connect",
+                 f"udpout:127.0.0.1:{free_port()}", "--no-log"])  # fmt: skip
+    assert code == 2
+    assert "no heartbeat" in one_line_error(capsys.readouterr().err)
+
+
+# -- pre-flight ---------------------------------------------------------------------------------------
+def test_stock_guid_options_refuse_arming_with_the_reason(procs) -> None:
+    sv, port = sim_vehicle(procs, "ardupilot", None, "--stock-params")
+    run = procs(["run", "--example", "pick-and-place", *connect_args("mavlink", port), "--arm", "--no-log"])
+    assert run.wait(60.0) == 2
+    err = "\n".join(run.err)
+    assert "arming refused" in one_line_error(err) and "GUID_OPTIONS" in err
+    assert any(line.startswith("pre-flight: ") and "GUID_OPTIONS" in line for line in run.out)
+    assert not any(kind == "armed" for _, kind, _ in sv.events())
+
+
+def test_without_arm_the_checks_run_and_nothing_flies(procs) -> None:
+    sv, port = sim_vehicle(procs, "ardupilot", None)
+    run = procs(["run", "--example", "pick-and-place", *connect_args("mavlink", port), "--no-log"])
+    assert run.wait(60.0) == 0
+    assert any("not arming without --arm" in line for line in run.out)
+    assert not any(kind == "armed" for _, kind, _ in sv.events())
+
+
+def test_a_signed_link_rejects_an_unsigned_command(procs) -> None:
+    key = "correct horse battery staple"
+    sv, port = sim_vehicle(procs, "ardupilot", None, "--signing-key", key)
+    run = procs(["run", "--example", "pick-and-place", *connect_args("mavlink", port), "--signing-key", key,
+                 "--no-log"])  # fmt: skip
+    assert run.wait(60.0) == 0, run.err  # the signed pre-flight passes
+    intruder = MavlinkLink(f"udpout:127.0.0.1:{port}")
+    try:
+        arm = intruder.mav.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 21196, 0, 0, 0, 0, 0)
+        acks = []
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:
+            intruder.send(arm)
+            m = intruder.recv(0.1)
+            if m is not None and m.get_type() == "COMMAND_ACK":
+                acks.append(m)
+        assert not acks
+    finally:
+        intruder.close()
+    assert not any(kind == "armed" for _, kind, _ in sv.events())
+    parse_signing_key(key)  # the same key spelling both sides accept
+
+
+# -- flying the mission -------------------------------------------------------------------------------
+def sim_channels(mission: Path, tmp_path: Path) -> tuple[str, ...]:
+    log = tmp_path / "sim.mcap"
+    assert main(["run", str(mission), "--log", str(log)]) == 0
+    with LogReader(log) as r:
+        return tuple(sorted(r.topics))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("autopilot", "backend"), [("ardupilot", "mavlink"), ("px4", "mavsdk")])
+def test_the_mission_completes_over_mavlink(procs, tmp_path: Path, autopilot: str, backend: str) -> None:
+    mission = short_mission(tmp_path)
+    m = load_mission(mission)
+    sv, port = sim_vehicle(procs, autopilot, mission)
+    log = tmp_path / f"{backend}.mcap"
+    run = procs(["run", str(mission), *connect_args(backend, port), "--arm", "--log", str(log)])
+    code = run.wait(150.0)
+    out = "\n".join(run.out)
+    assert code == 0, out + "\n".join(run.err)
+    assert "outcome: success" in out and "FAILSAFE" not in out
+    # every object released within 5 cm of its target, where the sim vehicle put it
+    released = [d for _, kind, d in sv.events() if kind == "release" and d.startswith("released ")]
+    assert len(released) == len(m.tasks)
+    for task, detail in zip(m.tasks, released, strict=True):
+        name, x, y, _z = re.match(r"released (\S+) at \(([-0-9.]+), ([-0-9.]+), ([-0-9.]+)\)", detail).groups()
+        target = m.target(task.place).position
+        assert name == task.pick
+        assert ((float(x) - target[0]) ** 2 + (float(y) - target[1]) ** 2) ** 0.5 <= 0.05
+    assert any(kind == "disarmed" and "landed" in d for _, kind, d in sv.events())
+    with LogReader(log) as r:
+        topics = tuple(sorted(r.topics))
+        info = r.run_info
+        summary = r.summary
+    assert topics == sim_channels(mission, tmp_path)
+    assert backend in str(info)
+    assert summary["outcome"] == "success" and summary["link"]["loop_rate_hz"] > 0.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("autopilot", "backend", "timeout_s"), [("ardupilot", "mavlink", 3.0), ("px4", "mavsdk", 1.0)])
+def test_killing_the_runner_mid_flight_hands_over_to_the_autopilot_timeout(
+    procs, tmp_path: Path, autopilot: str, backend: str, timeout_s: float
+) -> None:
+    mission = short_mission(tmp_path)
+    sv, port = sim_vehicle(procs, autopilot, mission)
+    run = procs(["run", str(mission), *connect_args(backend, port), "--arm", "--no-log"])
+    line = run.wait_line(r"goto_pick", 60.0)
+    assert line is not None, run.out
+    t_line = float(PROGRESS.match(line).group(1))
+    run.popen.kill()  # SIGKILL: no failsafe of the runner's own can run
+    run.wait(10.0)
+    assert sv.wait_line(r"setpoint_timeout", 10.0 + 2 * timeout_s / SPEED, stream="err") is not None, sv.err
+    t_fired, _, detail = next(e for e in sv.events() if e[1] == "setpoint_timeout")
+    last = float(re.search(r"last setpoint at ([0-9.]+) s", detail).group(1))
+    assert last >= t_line  # the runner streamed until it died ...
+    assert timeout_s <= t_fired - last <= timeout_s + 0.05  # ... and the vehicle fell back on time
+    modes = [d for t, kind, d in sv.events() if kind == "mode" and t >= t_fired]
+    if autopilot == "px4":
+        assert any("AUTO_LAND" in d for d in modes)  # COM_OBL_RC_ACT = 4: land
+    assert not any(kind == "crash" for _, kind, _ in sv.events())
+
+
+@pytest.mark.slow
+def test_stalled_telemetry_fires_the_failsafe_and_lands(procs, tmp_path: Path) -> None:
+    mission = short_mission(tmp_path)
+    sv, port = sim_vehicle(procs, "ardupilot", mission, "--stall-telemetry", "6:20")
+    log = tmp_path / "stall.mcap"
+    run = procs(["run", str(mission), *connect_args("mavlink", port), "--arm", "--log", str(log)])
+    assert run.wait(120.0) == 1
+    assert any("FAILSAFE (stale_state)" in line for line in run.out), run.out
+    assert sv.wait_line(r"disarmed: landed", 30.0, stream="err") is not None, sv.err
+    events = sv.events()
+    t_stall = next(t for t, kind, _ in events if kind == "stall")
+    t_land = next(t for t, kind, d in events if kind == "mode" and "LAND" in d)
+    with LogReader(log) as r:
+        fired = [e for e in r.records("/mission/events") if e["kind"] == "failsafe"]
+    assert len(fired) == 1 and fired[0]["data"]["cause"] == "stale_state" and fired[0]["data"]["action"] == "land"
+    limit = 0.25  # mission.mavlink_run.MAX_STATE_AGE_S, host seconds
+    assert limit < fired[0]["data"]["age_s"] < limit + 0.25
+    assert 0.0 < t_land - t_stall < (limit + 0.25) * SPEED + 0.5  # vehicle seconds
