@@ -46,6 +46,10 @@ DIRECTION_BLEND_TIME = 2.0
 LIFT_CHECK_HEIGHT = 0.08
 LIFT_CHECK_SPEED = 0.04
 LIFT_CHECK_FRACTION = 0.5
+# Position error [m] that ends the lift at once as a miss (the mass switch alone moves it a few cm).
+LIFT_CHECK_MAX_ERROR = 0.1
+# Time held at the grasp point for the gripper to close before the mass switch [s].
+LIFT_CHECK_GRIPPER_WAIT = 0.35
 
 
 @dataclass
@@ -116,6 +120,8 @@ class MissionExecutor:
         self.lift_check = lift_check
         self.dist_est = 0.0
         """b_hat at the current tick (set by the runner; read by the lift check)."""
+        self._lift_watch: tuple[float, float] | None = None
+        self._lift_failed = False
         self.vehicle = vehicle
         self.controller = controller
         self.emit = emit
@@ -223,20 +229,30 @@ class MissionExecutor:
         b_hat stays within the bound (a missed grasp drives it towards the object's weight); on
         a mismatch switch back and open the gripper (the caller descends and retries)."""
         m = self.mission
+        dirs = m.profile.link_dir
+        yield self._hold("grasp_wait", i, LIFT_CHECK_GRIPPER_WAIT, dirs.grasp)  # the gripper closes
         before = self.dist_est
-        self._switch_mass(m.vehicle.tip_mass(obj.mass), "grasp", i)
-        up = (grasp_at[0], grasp_at[1], grasp_at[2] + LIFT_CHECK_HEIGHT)
-        yield self._move("lift_check", i, up, LIFT_CHECK_SPEED, m.profile.link_dir.grasp)
-        yield self._hold("lift_check", i, m.profile.hover_time, m.profile.link_dir.grasp)
         gains = self.controller.gains
         bound = LIFT_CHECK_FRACTION * min(obj.mass * m.vehicle.gravity, gains.dist_bound + gains.proj_margin)
-        held = abs(self.dist_est - before) <= bound
+        self._switch_mass(m.vehicle.tip_mass(obj.mass), "grasp", i)
+        self._lift_watch = (before, bound)
+        up = (grasp_at[0], grasp_at[1], grasp_at[2] + LIFT_CHECK_HEIGHT)
+        yield self._move("lift_check", i, up, LIFT_CHECK_SPEED, dirs.grasp)
+        if not self._lift_failed:
+            yield self._hold("lift_check", i, m.profile.hover_time, dirs.grasp)
+        self._lift_watch = None
+        held = not self._lift_failed and abs(self.dist_est - before) <= bound
+        self._lift_failed = False
         self.emit(self._t, "grasp_check", "lift_check", i, {"object": obj.name, "held": held, "dist_est": self.dist_est,
                                                            "dist_est_before": before, "bound": bound})
         if not held:
             self._switch_mass(m.vehicle.tip_mass(0.0), "grasp_check", i)
             self.vehicle.release()
         return held
+
+    def _lift_mismatch(self, err: float) -> bool:
+        before, bound = self._lift_watch  # type: ignore[misc]
+        return abs(self.dist_est - before) > bound or err > LIFT_CHECK_MAX_ERROR
 
     def _abort_script(self) -> Generator[Phase, None, None]:
         m = self.mission
@@ -330,6 +346,11 @@ class MissionExecutor:
             return
         if phase.gated and not self._aborting:
             self._gate(t, err, phase)
+        if self._lift_watch is not None and not self._aborting and self._lift_mismatch(err):
+            self._lift_failed = True  # a missed grasp with the mass switched climbs: stop at once
+            self._pos, self._dir = ref.quad_pos[0], ref.link_dir[0]
+            self._next_phase(t)
+            return
         if warp.target == 1.0 and self.reference.progress(t) >= phase.duration - 1e-9:
             self._next_phase(t)
         elif t - self._phase_started > phase.duration + PHASE_OVERRUN_LIMIT and not self._aborting:

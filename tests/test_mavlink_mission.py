@@ -292,3 +292,30 @@ def test_stalled_telemetry_fires_the_failsafe_and_lands(procs, tmp_path: Path) -
     limit = 0.25  # mission.mavlink_run.MAX_STATE_AGE_S, host seconds
     assert limit < fired[0]["data"]["age_s"] < limit + 0.25
     assert 0.0 < t_land - t_stall < (limit + 0.25) * SPEED + 0.5  # vehicle seconds
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("moved", [False, True])
+def test_without_a_gripper_state_the_grasp_is_confirmed_by_lifting(procs, tmp_path: Path, moved: bool) -> None:
+    """The sim vehicle only acknowledges DO_GRIPPER; the runner lifts slowly after the mass switch.
+    With the box 20 cm away from where the mission says, every grasp misses: each is detected,
+    switched back and retried, and the mission aborts after the retries instead of flying away."""
+    mission = short_mission(tmp_path)
+    world = mission
+    if moved:
+        world = tmp_path / "moved.yaml"
+        world.write_text(mission.read_text(encoding="utf-8").replace("position: [1.0, 0.5, 0.05]",
+                                                                     "position: [1.2, 0.5, 0.05]"), encoding="utf-8")
+    sv, port = sim_vehicle(procs, "ardupilot", world, "--no-gripper-state")
+    run = procs(["run", str(mission), *connect_args("mavlink", port), "--arm", "--no-log"])
+    code = run.wait(150.0)
+    checks = [line for line in run.out if "grasp check by lifting" in line]
+    if moved:
+        assert code == 1 and any("failed after 3 attempts" in line for line in run.out), run.out
+        assert len(checks) == 3 and all("missed" in line for line in checks)
+        assert not any(kind == "grasp" for _, kind, _ in sv.events())
+    else:
+        assert code == 0, run.out
+        assert len(checks) == 1 and checks[0].endswith("held")
+    assert any(kind == "disarmed" and "landed" in d for _, kind, d in sv.events())
+    assert not any(kind == "crash" for _, kind, _ in sv.events())
