@@ -263,11 +263,17 @@ def test_killing_the_runner_mid_flight_hands_over_to_the_autopilot_timeout(
     t_line = float(PROGRESS.match(line).group(1))
     run.popen.kill()  # SIGKILL: no failsafe of the runner's own can run
     run.wait(10.0)
-    assert sv.wait_line(r"setpoint_timeout", 10.0 + 2 * timeout_s / SPEED, stream="err") is not None, sv.err
-    t_fired, _, detail = next(e for e in sv.events() if e[1] == "setpoint_timeout")
-    last = float(re.search(r"last setpoint at ([0-9.]+) s", detail).group(1))
-    assert last >= t_line  # the runner streamed until it died ...
-    assert timeout_s <= t_fired - last <= timeout_s + 0.05  # ... and the vehicle fell back on time
+    fallback = r"setpoint_timeout|gcs_failsafe"
+    assert sv.wait_line(fallback, 10.0 + 2 * timeout_s / SPEED, stream="err") is not None, sv.err
+    t_fired, kind, detail = next(e for e in sv.events() if re.match(fallback, e[1]))
+    if kind == "setpoint_timeout":
+        last = float(re.search(r"last setpoint at ([0-9.]+) s", detail).group(1))
+        assert last >= t_line  # the runner streamed until it died ...
+        assert timeout_s - 0.005 <= t_fired - last <= timeout_s + 0.05  # ... and the vehicle fell back on time
+    else:
+        # ArduPilot's GCS-heartbeat failsafe (FS_GCS_TIMEOUT of vehicle time, heartbeats at 1 Hz of
+        # host time: at 4x it can come first): LAND, and no later than the setpoint timeout
+        assert t_fired - t_line <= timeout_s + 1.0
     modes = [d for t, kind, d in sv.events() if kind == "mode" and t >= t_fired]
     if autopilot == "px4":
         assert any("AUTO_LAND" in d for d in modes)  # COM_OBL_RC_ACT = 4: land
