@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Protocol
 
 from controller.vec3 import Mat3, Vec3
@@ -67,7 +68,45 @@ def di_stability_violations(
         )
     if not a_s < a_r / math.sqrt(2.0):
         out.append(("pos_sat_amp", f"a_s < a_r/sqrt2 needed (a_s={a_s}, a_r={a_r}), spec §5"))
+    elif not out:
+        # The bound W >= f(v) on |v| > 1 needs min_{v>1} f > 0; f(1) > 0 is the condition above,
+        # but f can dip below zero further out (k < 0.933 with a_s = 0.25, a_r = 0.70), and W does.
+        f_min, v_min = _scalar_bound_min(a_s, a_r, k)
+        if not f_min > 0.0:
+            out.append(
+                ("di_lyap_weight", f"f(v) > 0 for v > 1 needed, min f = {f_min:.3g} at v = {v_min:.3g} "
+                 f"(k={k}, a_s={a_s}, a_r={a_r}), spec §5")
+            )
     return out
+
+
+def _scalar_bound(v: float, a_s: float, a_r: float, k: float) -> float:
+    """f(v) = k Omega(v)(rho(v) - a_s) + k a_s v - a_s v^2 - a_r^2/4, the lower bound of W on v > 1."""
+    return k * shaping(v) * (a_r * v / math.sqrt(1.0 + v * v) - a_s) + k * a_s * v - a_s * v * v - 0.25 * a_r * a_r
+
+
+@lru_cache(maxsize=64)
+def _scalar_bound_min(a_s: float, a_r: float, k: float) -> tuple[float, float]:
+    """(min f, argmin) over v >= 1, assuming a_s < a_r/sqrt2. With c0 = rho(1) - a_s > 0 and
+    d = v - 1 >= 1, f >= k c0 d^3/6 - (4 a_s + a_r^2/4) d^2, so f > 0 beyond
+    d_max = 6 (4 a_s + a_r^2/4)/(k c0): a grid on [1, 1 + d_max] refined by golden section."""
+    c0 = a_r / math.sqrt(2.0) - a_s
+    d_max = max(1.0, 6.0 * (4.0 * a_s + 0.25 * a_r * a_r) / (k * c0))
+    n = 2000
+    grid = [1.0 + d_max * (i / n) ** 2 for i in range(n + 1)]
+    values = [_scalar_bound(v, a_s, a_r, k) for v in grid]
+    i = min(range(n + 1), key=values.__getitem__)
+    lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, n)]
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+    for _ in range(60):
+        a, b = hi - g * (hi - lo), lo + g * (hi - lo)
+        if _scalar_bound(a, a_s, a_r, k) < _scalar_bound(b, a_s, a_r, k):
+            hi = b
+        else:
+            lo = a
+    v = 0.5 * (lo + hi)
+    f = min(values[i], _scalar_bound(v, a_s, a_r, k))
+    return f, v if f < values[i] else grid[i]
 
 
 def shaping(s: float) -> float:

@@ -8,6 +8,7 @@ separate small classes so scenarios and missions can combine them.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -27,6 +28,12 @@ class PositionRef(Protocol):
 
 class DirectionRef(Protocol):
     def derivatives(self, t: float) -> Derivs: ...
+
+
+def _finite(name: str, value: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+        raise ValueError(f"{name}: expected a finite number, got {value!r}")
+    return float(value)
 
 
 def _unit(name: str, v: Vec3, tol: float = 1e-9) -> Vec3:
@@ -61,10 +68,10 @@ class CircleRef:
 
     def __post_init__(self) -> None:
         as_vec3(self.center, "center")
-        if not (self.radius > 0.0 and math.isfinite(self.radius)):
+        if not _finite("radius", self.radius) > 0.0:
             raise ValueError(f"radius: expected a positive number, got {self.radius!r}")
-        if not math.isfinite(self.rev_per_s):
-            raise ValueError(f"rev_per_s: expected a number, got {self.rev_per_s!r}")
+        _finite("rev_per_s", self.rev_per_s)
+        _finite("phase", self.phase)
 
     def derivatives(self, t: float) -> Derivs:
         w = 2.0 * math.pi * self.rev_per_s
@@ -101,6 +108,10 @@ class SwingDirRef:
     amplitude: float = math.pi / 4.0
     frequency: float = math.pi / 5.0
 
+    def __post_init__(self) -> None:
+        _finite("amplitude", self.amplitude)
+        _finite("frequency", self.frequency)
+
     def derivatives(self, t: float) -> Derivs:
         a, f = self.amplitude, self.frequency
         c, s = math.cos(f * t), math.sin(f * t)
@@ -126,6 +137,9 @@ class CompositeRef:
     quad_pos: PositionRef
     link_dir: DirectionRef
     heading: float = 0.0
+
+    def __post_init__(self) -> None:
+        _finite("heading", self.heading)
 
     def sample(self, t: float) -> RefSample:
         return RefSample(self.quad_pos.derivatives(t), self.link_dir.derivatives(t), self.heading)
