@@ -72,6 +72,8 @@ def add_sim_vehicle_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--no-gripper-state", action="store_true",
                    help="do not report the gripper's state (the runner then confirms grasps by lifting)")
     p.add_argument("--seed", type=int, metavar="N", help="turbulence seed (default: the mission file's)")
+    p.add_argument("--no-turbulence", action="store_true",
+                   help="switch the mission's ground-effect gusts off (a calm dry run of the MAVLink path)")
     p.add_argument("--quiet", action="store_true", help="do not print the vehicle's events")
     p.set_defaults(func=cmd_sim_vehicle)
     return p
@@ -103,7 +105,7 @@ def cmd_sim_vehicle(args: argparse.Namespace) -> int:
             stall_telemetry=args.stall_telemetry,
             report_gripper=not args.no_gripper_state,
         )
-        factory = mission_plant_factory(mission, args.tick, args.joint, args.seed)
+        factory = mission_plant_factory(mission, args.tick, args.joint, args.seed, not args.no_turbulence)
         log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
         server = SimVehicleServer(args.listen, config, plant_factory=factory, signing_key=key, log=log)
     except (ValueError, LinkError, OSError, FileError, ParameterError) as exc:

@@ -55,10 +55,11 @@ class RunError(Exception):
 
 
 # -- the sim vehicle in the mission's world -------------------------------------------------------
-def mission_plant_factory(mission: Mission, tick_s: float, joint: str = "locked", seed: int | None = None
-                          ) -> PlantFactory:
+def mission_plant_factory(mission: Mission, tick_s: float, joint: str = "locked", seed: int | None = None,
+                          turbulence: bool = True) -> PlantFactory:
     """The built-in simulator as the mission configures it (stand at home, objects, pads,
-    turbulence, thrust disturbance, actuator limits), stepped at ``tick_s``, for the sim vehicle."""
+    turbulence unless ``turbulence`` is False, thrust disturbance, actuator limits), stepped at
+    ``tick_s``, for the sim vehicle."""
     from mission.runner import command_limits, initial_state, sim_world
     from vehicles.simulator import PlantParams, SimulatedVehicle
     from vehicles.turbulence import GroundTurbulence
@@ -68,7 +69,7 @@ def mission_plant_factory(mission: Mission, tick_s: float, joint: str = "locked"
         world = sim_world(mission)
         turb = sim.turbulence
         force = None
-        if turb.force_std > 0.0:
+        if turbulence and turb.force_std > 0.0:
             force = GroundTurbulence(turb.height, turb.force_std, turb.correlation_time, tick_s,
                                      sim.seed if seed is None else seed, world)  # fmt: skip
         return SimulatedVehicle(

@@ -310,8 +310,9 @@ def test_without_a_gripper_state_the_grasp_is_confirmed_by_lifting(procs, tmp_pa
     world = mission
     if moved:
         world = tmp_path / "moved.yaml"
-        world.write_text(mission.read_text(encoding="utf-8").replace("position: [1.0, 0.5, 0.05]",
-                                                                     "position: [1.2, 0.5, 0.05]"), encoding="utf-8")
+        text = mission.read_text(encoding="utf-8")
+        assert "position: [1.0, 0.5, 0.10]" in text
+        world.write_text(text.replace("position: [1.0, 0.5, 0.10]", "position: [1.2, 0.5, 0.10]"), encoding="utf-8")
     sv, port = sim_vehicle(procs, "ardupilot", world, "--no-gripper-state")
     run = procs(["run", str(mission), *connect_args("mavlink", port), "--arm", "--no-log"])
     code = run.wait(150.0)

@@ -54,7 +54,13 @@ from vehicles.sim_world import SimObject, SimWorld, surface_height
 from vehicles.simulator import PlantParams, SimulatedVehicle, rest_state
 
 CRASH_DEPTH_M = 0.05
-"""A link tip this far below the surface under it has hit it too fast to land: a crash."""
+"""A link tip this far below the surface under it, still descending faster than CRASH_SPEED_M_S,
+has hit it too fast to land: a crash."""
+CRASH_SPEED_M_S = 0.3
+"""Descent speed of the link tip above which touching a surface is a crash, not a touch (a gripper
+closing on the object it rests on dips into the pad slowly: the simulator has no contact force)."""
+MAX_PENETRATION_M = 0.15
+"""A link tip this far below the surface under it is a crash at any speed."""
 CLEARANCE_M = 0.1
 """Height above its lift-off point the vehicle must reach before a touchdown can be detected."""
 DESCENT_CLEAR_M_S = 0.1
@@ -380,7 +386,9 @@ class SimVehicleServer:
             emu.events.append(SimEvent(self.time, "touchdown", f"at {-s.quad_vel[2]:.2f} m/s"))
             if emu.mode in ("LAND", "AUTO_LAND"):
                 emu.disarm(self.time, True, False, why="landed")
-        elif tip[2] < surface - CRASH_DEPTH_M:
+        elif (tip[2] < surface - CRASH_DEPTH_M and -s.quad_vel[2] > CRASH_SPEED_M_S) or (
+            tip[2] < surface - MAX_PENETRATION_M
+        ):
             self.crashed = True
             emu.events.append(SimEvent(self.time, "crash", f"hit the surface at {-s.quad_vel[2]:.2f} m/s"))
             emu.disarm(self.time, True, False, why="crashed")

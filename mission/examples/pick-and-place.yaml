@@ -36,10 +36,10 @@ world:
   objects:                  # what to pick; names unique
     - name: box
       mass: 0.3             # kg, > 0
-      position: [1.0, 0.5, 0.05]      # m, where its grasp point rests: the top of a 5 cm box on the ground
+      position: [1.0, 0.5, 0.10]      # m, where its grasp point rests: the top of a 10 cm box on the ground
   targets:                  # where to put things; names unique
     - name: drop-zone
-      position: [-0.8, 0.8, 0.05]     # m, where the grasp point of the placed object should end up (box on the ground)
+      position: [-0.8, 0.8, 0.10]     # m, where the grasp point of the placed object should end up (box on the ground)
       placement_tolerance: 0.05       # m, horizontal distance that counts as placed, default 0.05
 
 tasks:                      # done in this order; each object is picked at most once

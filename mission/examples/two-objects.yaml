@@ -35,16 +35,16 @@ world:
   objects:                  # what to pick; names unique
     - name: red-box
       mass: 0.25            # kg, > 0
-      position: [0.8, 0.3, 0.05]      # m, where its grasp point rests: the top of a 5 cm box on the ground
+      position: [0.8, 0.3, 0.10]      # m, where its grasp point rests: the top of a 10 cm box on the ground
     - name: blue-box
       mass: 0.2
-      position: [0.7, -0.5, 0.15]     # a 5 cm box on a 10 cm step
+      position: [0.7, -0.5, 0.20]     # a 10 cm box on a 10 cm step
   targets:                  # where to put things; names unique
     - name: left-bin
-      position: [-0.7, 0.5, 0.05]     # m, where the grasp point of the placed object should end up
+      position: [-0.7, 0.5, 0.10]     # m, where the grasp point of the placed object should end up
       placement_tolerance: 0.05       # m, horizontal distance that counts as placed, default 0.05
     - name: right-bin
-      position: [-0.7, -0.5, 0.05]    # placement_tolerance left out: 0.05
+      position: [-0.7, -0.5, 0.10]    # placement_tolerance left out: 0.05
 
 tasks:                      # done in this order; each object is picked at most once
   - {pick: red-box, place: left-bin}
