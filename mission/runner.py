@@ -125,7 +125,6 @@ def run_mission(
 
     t0 = vehicle.time
     ex = MissionExecutor(mission, vehicle, ctrl, t0, emit, lift_check=lift_check)
-    nominal = sum(p.duration for p in [ex.reference.phase])
     deadline = t0 + MISSION_OVERRUN_LIMIT + _nominal_length(mission)
     peaks = _Peaks()
     dist_est = 0.0
@@ -153,7 +152,6 @@ def run_mission(
             lag = (vehicle.time - t0) - (time.perf_counter() - wall0)
             if lag > 0:
                 time.sleep(lag)
-    del nominal
     summary = summarize(mission, ex.progress, peaks, vehicle.time - t0, time.perf_counter() - wall0,
                         backend, seed if seed is not None else mission.simulator.seed)
     emit(vehicle.time, "summary", None, None, summary)
