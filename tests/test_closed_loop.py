@@ -114,8 +114,10 @@ def fig2() -> Run:
 # --- constraints ------------------------------------------------------------------------------
 def test_constraint_and_orthonormality_drift_stay_below_1e8(fig2: Run) -> None:
     """||P - p|| - L, (V - v).(P - p) and R R^T - I drift by < 1e-8 per step over 90 s (spec §13
-    measured 8.5e-12, 2.2e-12, 9.4e-12); the measurement saw every step and real (non-zero) drift."""
-    assert fig2.projections == 9000
+    measured 8.5e-12, 2.2e-12, 9.4e-12); the measurement saw real (non-zero) drift before every
+    re-projection, and re-projection ran at least every 50 steps (the simulator skips it while a
+    step drifts less than 1e-13; the drift it corrects then has accumulated over those steps)."""
+    assert 9000 // 50 <= fig2.projections <= 9000
     assert 0.0 < fig2.drift_len < 1e-8
     assert 0.0 < fig2.drift_vel < 1e-8
     assert 0.0 < fig2.drift_rot < 1e-8

@@ -12,8 +12,9 @@ Joint ``"actuated"`` is the paper's model (the link swings on the joint, driven 
 ``"locked"`` makes quadrotor, link and load one rigid body with the link along the thrust axis
 (the paper's experiments): the torque is ignored.
 
-After every step the state is re-projected onto the constraint set; the drift that projection
-corrects is recorded first (``max_constraint_drift``, ``max_velocity_constraint_drift``).
+The drift from the constraint set is measured after every step (``max_constraint_drift``,
+``max_velocity_constraint_drift``) and the state re-projected onto it when that drift exceeds
+1e-13 (and every 50 steps regardless).
 With a :class:`vehicles.sim_world.SimWorld` it also has a launch stand and ground to rest on, and
 a gripper that grasps the objects it can reach.
 """
@@ -69,6 +70,11 @@ class SimulationDivergedError(RuntimeError):
 
 # Drift from the constraint set, relative to the link length, past which a step is a breakdown.
 _MAX_RELATIVE_DRIFT = 1e-3
+# Re-projection onto the constraint set (and of R onto SO(3)) runs when a step drifts more than
+# _PROJECT_ABOVE [m, m/s], and every _PROJECT_EVERY steps regardless. At a 1 ms step RK4 drifts
+# ~1e-16 per step, so projecting every step would cost a quarter of the Fig. 2 run's wall time.
+_PROJECT_ABOVE = 1e-13
+_PROJECT_EVERY = 50
 
 
 def steps_in(duration: float, step: float, what: str) -> int:
@@ -259,7 +265,8 @@ class SimulatedVehicle:
             self.max_constraint_drift = d
         if dv > self.max_velocity_constraint_drift:
             self.max_velocity_constraint_drift = dv
-        project_to_constraints(self._s, veh.quad_mass, veh.load_mass, veh.link_length)
+        if d > _PROJECT_ABOVE or dv > _PROJECT_ABOVE or self._steps % _PROJECT_EVERY == 0:
+            project_to_constraints(self._s, veh.quad_mass, veh.load_mass, veh.link_length)
 
     def _rk4(self, f: Callable[[float, list[float]], list[float]], t: float, s: list[float], h: float) -> list[float]:
         try:
