@@ -89,7 +89,8 @@ def preflight_limits(mission: Mission) -> Any:
     heaviest = v.quad_mass + v.tip_mass(mission.heaviest_object.mass)
     fence = mission.world.geofence
     return PreflightLimits(heaviest_total_mass_kg=heaviest, geofence_min_enu=fence.min, geofence_max_enu=fence.max,
-                           min_battery_fraction=mission.safety.battery_min, max_state_age_s=MAX_STATE_AGE_S)
+                           min_battery_fraction=mission.safety.battery_min, max_state_age_s=MAX_STATE_AGE_S,
+                           max_hover_fraction=mission.safety.max_hover_fraction)
 
 
 def refusal(mission: Mission, backend: str, signing_key: str | None) -> str | None:

@@ -470,14 +470,18 @@ def _simulator(root: Section, control: ControlSpec, gains: Gains) -> SimulatorSp
 
 def _safety(root: Section) -> SafetySpec:
     sec = root.section("safety")
-    _only(sec, ("max_pos_err", "battery_min", "safe_action"))
+    _only(sec, ("max_pos_err", "battery_min", "safe_action", "max_hover_fraction"))
     max_pos_err = sec.number("max_pos_err", positive=True, unit="m")
     battery_min = sec.number("battery_min")
     if not 0.0 <= battery_min <= 1.0:
         raise sec.error("battery_min", f"expected a fraction in [0, 1], got {battery_min:g}")
     safe_action = sec.string("safe_action", choices=SAFE_ACTIONS)
+    hover = sec.number("max_hover_fraction", 0.7, positive=True)
+    if hover > 1.0:
+        raise sec.error("max_hover_fraction", f"expected a fraction in (0, 1], got {hover:g}")
     sec.finish()
-    return SafetySpec(max_pos_err=max_pos_err, battery_min=battery_min, safe_action=safe_action)
+    return SafetySpec(max_pos_err=max_pos_err, battery_min=battery_min, safe_action=safe_action,
+                      max_hover_fraction=hover)
 
 
 def _build(doc: Document) -> Mission:

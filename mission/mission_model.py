@@ -248,11 +248,14 @@ class SafetySpec:
     max_pos_err: abort when ``||P - P*||`` exceeds it [m], > 0.
     battery_min: abort below this battery fraction [-], in [0, 1] (MAVLink backends).
     safe_action: ``"land"`` or ``"hold"`` (see :data:`SAFE_ACTIONS`).
+    max_hover_fraction: the pre-flight check's limit on hover thrust / full thrust with the
+    heaviest object [-], in (0, 1] (MAVLink backends; default 0.7).
     """
 
     max_pos_err: float
     battery_min: float
     safe_action: str
+    max_hover_fraction: float = 0.7
 
 
 @dataclass(frozen=True)

@@ -326,3 +326,14 @@ def test_without_a_gripper_state_the_grasp_is_confirmed_by_lifting(procs, tmp_pa
         assert len(checks) == 1 and checks[0].endswith("held")
     assert any(kind == "disarmed" and "landed" in d for _, kind, d in sv.events())
     assert not any(kind == "crash" for _, kind, _ in sv.events())
+
+
+def test_the_thrust_margin_limit_comes_from_the_mission_file(tmp_path: Path) -> None:
+    from mission.mavlink_run import preflight_limits
+
+    text = example_path("pick-and-place").read_text(encoding="utf-8")
+    assert "max_hover_fraction: 0.7 " in text
+    path = tmp_path / "tight.yaml"
+    path.write_text(text.replace("max_hover_fraction: 0.7 ", "max_hover_fraction: 0.4 "), encoding="utf-8")
+    assert preflight_limits(load_mission(example_path("pick-and-place"))).max_hover_fraction == 0.7
+    assert preflight_limits(load_mission(path)).max_hover_fraction == 0.4

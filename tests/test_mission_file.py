@@ -680,3 +680,15 @@ def test_property_text_mutations(text: str) -> None:
 @given(st.text(max_size=200))
 def test_property_garbage(text: str) -> None:
     _check(text)
+
+
+def test_max_hover_fraction_defaults_and_is_bounded() -> None:
+    text = example_path("pick-and-place").read_text(encoding="utf-8")
+    assert load_mission(example_path("pick-and-place")).safety.max_hover_fraction == 0.7
+    without = "\n".join(line for line in text.splitlines() if "max_hover_fraction" not in line
+                        and "must stay below this, default 0.7" not in line)
+    assert parse_mission(without, "m.yaml").safety.max_hover_fraction == 0.7
+    bad = text.replace("max_hover_fraction: 0.7 ", "max_hover_fraction: 1.5 ")
+    with pytest.raises(FileError) as info:
+        parse_mission(bad, "m.yaml")
+    assert "safety.max_hover_fraction" in str(info.value) and "\n" not in str(info.value)

@@ -94,3 +94,5 @@ safety:
   max_pos_err: 1.0          # m, abort if the position error exceeds this
   battery_min: 0.2          # fraction of a full battery, in [0, 1] (MAVLink backends)
   safe_action: land         # what an abort does: land (where it is) or hold (hover in place)
+  max_hover_fraction: 0.7   # pre-flight (MAVLink): hover thrust / full thrust with the heaviest object
+                            #   must stay below this, default 0.7
