@@ -205,7 +205,52 @@ def state_from_mavlink(
     return VehicleState(quad_pos, quad_vel, load_pos, load_vel, attitude)
 
 
-class MavlinkVehicle:
+class SharedVehicleMethods:
+    """What the pymavlink and the MAVSDK backends do alike, on top of their own ``sample()``,
+    ``snapshot()``, ``set_param()`` and ``apply()`` (and ``autopilot``, ``calibration``,
+    ``config``)."""
+
+    autopilot: ap.AutopilotName
+    calibration: HoverCalibration
+    config: MavlinkConfig
+
+    def sample(self) -> StateSample:
+        raise NotImplementedError
+
+    def snapshot(self) -> LinkSnapshot:
+        raise NotImplementedError
+
+    def set_param(self, name: str, value: float) -> float:
+        raise NotImplementedError
+
+    def apply(self, command: Command) -> None:
+        raise NotImplementedError
+
+    def state(self) -> VehicleState:
+        """The latest state (see :meth:`sample` for its age)."""
+        return self.sample().state
+
+    def configure(self, limits: PreflightLimits | None = None) -> list[str]:
+        """Set every parameter a check wants changed (``--configure``); returns what was set."""
+        report = preflight_report(
+            self.autopilot, self.snapshot(), limits or PreflightLimits(), self.calibration, self.config.system_id
+        )
+        done = []
+        for name, value in report.fixes.items():
+            self.set_param(name, value)
+            done.append(f"{name} = {value:g}")
+        return done
+
+    def _stream_for(self, command: Command, seconds: float) -> None:
+        """Send ``command`` at the control rate for ``seconds`` (before a mode that needs a stream)."""
+        period = 1.0 / self.config.rate_hz
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.apply(command)
+            time.sleep(period)
+
+
+class MavlinkVehicle(SharedVehicleMethods):
     """A MAVLink vehicle driven through pymavlink. Create with :meth:`connect`."""
 
     def __init__(self, config: MavlinkConfig, link: MavlinkLink) -> None:
@@ -422,10 +467,6 @@ class MavlinkVehicle:
         return StateSample(state, min(pos.vehicle_s, att.vehicle_s), age, pos_age, att_age,
                            age > self.config.max_state_age_s)  # fmt: skip
 
-    def state(self) -> VehicleState:
-        """The latest state (see :meth:`sample` for its age)."""
-        return self.sample().state
-
     def _latest_attitude(self) -> Mat3:
         with self._cv:
             att = self._attitude
@@ -635,17 +676,6 @@ class MavlinkVehicle:
                 return report
             self._wait(lambda: False, 0.5)
 
-    def configure(self, limits: PreflightLimits | None = None) -> list[str]:
-        """Set every parameter a check wants changed (``--configure``); returns what was set."""
-        report = preflight_report(
-            self.autopilot, self.snapshot(), limits or PreflightLimits(), self.calibration, self.config.system_id
-        )
-        done = []
-        for name, value in report.fixes.items():
-            self.set_param(name, value)
-            done.append(f"{name} = {value:g}")
-        return done
-
     def set_mode(self, mode: str) -> None:
         """MAV_CMD_DO_SET_MODE; returns on an accepted ACK. From the first heartbeat showing the
         mode on, any other mode is a take-over (``health().takeover``)."""
@@ -675,13 +705,6 @@ class MavlinkVehicle:
                 if lead <= 0.0 or attempt == attempts - 1:
                     raise
         self.apply(initial)
-
-    def _stream_for(self, command: Command, seconds: float) -> None:
-        period = 1.0 / self.config.rate_hz
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.apply(command)
-            time.sleep(period)
 
     def arm(self, limits: PreflightLimits | None = None, wait_s: float = 0.0) -> PreflightReport:
         """Arm after the pre-flight checks pass; raises :class:`PreflightError` with the reasons."""

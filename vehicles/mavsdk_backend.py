@@ -28,12 +28,13 @@ from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from controller.types import Command, VehicleState
+from controller.types import Command
 from controller.vec3 import IDENTITY, Mat3, Vec3
 from vehicles import autopilot as ap
 from vehicles.mavlink_backend import (
     Health,
     MavlinkConfig,
+    SharedVehicleMethods,
     StateSample,
     VehicleClock,
     VehicleError,
@@ -82,7 +83,7 @@ def _mavsdk() -> Any:
     return mavsdk
 
 
-class MavsdkVehicle:
+class MavsdkVehicle(SharedVehicleMethods):
     """A MAVLink vehicle driven through MAVSDK. Create with :meth:`connect`."""
 
     def __init__(self, config: MavlinkConfig, loop_stall_s: float | None = None) -> None:
@@ -298,9 +299,6 @@ class MavsdkVehicle:
         age = max(pos_age, att_age)
         return StateSample(state, clock_at(now - age), age, pos_age, att_age, age > self.config.max_state_age_s)
 
-    def state(self) -> VehicleState:
-        return self.sample().state
-
     def _latest_attitude(self) -> Mat3:
         with self._lock:
             q = self._q
@@ -471,16 +469,6 @@ class MavsdkVehicle:
             with self._busy(0.6):
                 time.sleep(0.5)
 
-    def configure(self, limits: PreflightLimits | None = None) -> list[str]:
-        report = preflight_report(
-            self.autopilot, self.snapshot(), limits or PreflightLimits(), self.calibration, self.config.system_id
-        )
-        done = []
-        for name, value in report.fixes.items():
-            self.set_param(name, value)
-            done.append(f"{name} = {value:g}")
-        return done
-
     def enter_control_mode(self, initial: Command, attempts: int = 3) -> None:
         """Stream ``initial`` at the control rate for ``stream_before_mode_s`` + 0.3 s, then
         ``Offboard.start()``; a refusal (the autopilot saw a gap in the stream) is retried after
@@ -502,13 +490,6 @@ class MavsdkVehicle:
             self.takeover = None
         self._last_apply = time.monotonic()
         self._in_control = True
-
-    def _stream_for(self, command: Command, seconds: float) -> None:
-        period = 1.0 / self.config.rate_hz
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.apply(command)
-            time.sleep(period)
 
     def arm(self, limits: PreflightLimits | None = None, wait_s: float = 0.0) -> PreflightReport:
         report = self.preflight(limits, wait_s)
