@@ -88,8 +88,13 @@ class RunLog:
         backend_settings: dict[str, Any] | None = None,
     ) -> RunLog:
         attachments = [LogAttachment.from_file(source_file)] if source_file is not None else []
+        plain = _plain(parameters)
+        if isinstance(plain, dict):
+            # where the file was read from is not a parameter: the file itself is attached, and a
+            # path would make two identical runs from different checkouts log differently
+            plain.pop("source", None)
         meta = run_metadata(version=software_version(), backend=backend, seed=seed, mission=name,
-                            parameters=_plain(parameters), backend_settings=backend_settings)
+                            parameters=plain, backend_settings=backend_settings)
         return cls(LogWriter(path, metadata=meta, attachments=attachments, markers=markers))
 
     def on_tick(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -48,3 +49,15 @@ def test_not_a_log_is_a_one_line_error(tmp_path: Path, capsys: pytest.CaptureFix
     assert main(["replay", "rerun", str(bogus)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "x.mcap" in err
+
+
+def test_logged_parameters_carry_no_file_path(tmp_path: Path) -> None:
+    from logs.reader import LogReader
+
+    path = tmp_path / "pp.mcap"
+    assert main(["run", "--example", "pick-and-place", "--log", str(path), "--json", str(tmp_path / "s.json")]) == 0
+    with LogReader(str(path)) as log:
+        params = log.parameters
+        assert "source" not in params and params["name"] == "pick-and-place"
+        assert str(tmp_path) not in json.dumps(log.metadata)
+    assert rerun(str(path)).agrees(1e-12)
