@@ -12,6 +12,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
+from strategies import fl, tup, units, vec
 
 import vehicles.simulator as simulator
 from controller import Command, DecoupledController, Gains, VehicleParams, VehicleState, fig2_reference
@@ -200,21 +201,6 @@ def test_fig2_peaks(fig2: Run) -> None:
 
 
 # --- V~' at random states along the z closed loop ---------------------------------------------
-def fl(lo: float, hi: float) -> st.SearchStrategy[float]:
-    return st.floats(min_value=lo, max_value=hi, allow_nan=False, allow_infinity=False)
-
-
-def vec(lo: float, hi: float) -> st.SearchStrategy[np.ndarray]:
-    return st.tuples(fl(lo, hi), fl(lo, hi), fl(lo, hi)).map(np.array)
-
-
-units = vec(-1.0, 1.0).filter(lambda a: float(np.linalg.norm(a)) > 0.2).map(lambda a: a / np.linalg.norm(a))
-
-
-def tup(a: np.ndarray) -> tuple[float, float, float]:
-    return (float(a[0]), float(a[1]), float(a[2]))
-
-
 @settings(deadline=None, max_examples=60)
 @given(
     st.builds(VehicleParams, quad_mass=fl(0.5, 3.0), load_mass=fl(0.02, 1.0), link_length=fl(0.15, 1.0)),

@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
+from strategies import fl, tup, units, vec
 
 from controller.bounded_di import SaturatedDoubleIntegrator
 from controller.cm_law import CMLawOutput, cm_law
@@ -27,21 +28,6 @@ prop = settings(deadline=None, max_examples=150)
 E3 = np.array([0.0, 0.0, 1.0])
 H = 1e-3  # finite-difference step [s]
 ROUNDOFF = 1e-9  # floor for derivatives of V by finite differences: rounding of V (~1e-14) / H
-
-
-def fl(lo: float, hi: float) -> st.SearchStrategy[float]:
-    return st.floats(min_value=lo, max_value=hi, allow_nan=False, allow_infinity=False)
-
-
-def vec(lo: float, hi: float) -> st.SearchStrategy[np.ndarray]:
-    return st.tuples(fl(lo, hi), fl(lo, hi), fl(lo, hi)).map(np.array)
-
-
-units = vec(-1.0, 1.0).filter(lambda a: float(np.linalg.norm(a)) > 0.2).map(lambda a: a / np.linalg.norm(a))
-
-
-def tup(a: np.ndarray) -> tuple[float, float, float]:
-    return (float(a[0]), float(a[1]), float(a[2]))
 
 
 def fd4(values: list[float] | list[np.ndarray], h: float) -> float | np.ndarray:

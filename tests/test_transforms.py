@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
+from strategies import fl, tup, units, vec
 
 from controller.params import VehicleParams
 from controller.references import CircleRef, CompositeRef, SwingDirRef, fig2_reference
@@ -33,15 +34,6 @@ prop = settings(deadline=None, max_examples=200)
 E3 = np.array([0.0, 0.0, 1.0])
 
 
-def fl(lo: float, hi: float) -> st.SearchStrategy[float]:
-    return st.floats(min_value=lo, max_value=hi, allow_nan=False, allow_infinity=False)
-
-
-def vec(lo: float, hi: float) -> st.SearchStrategy[np.ndarray]:
-    return st.tuples(fl(lo, hi), fl(lo, hi), fl(lo, hi)).map(np.array)
-
-
-units = vec(-1.0, 1.0).filter(lambda a: float(np.linalg.norm(a)) > 0.2).map(lambda a: a / np.linalg.norm(a))
 rotations = (
     st.tuples(fl(-1, 1), fl(-1, 1), fl(-1, 1), fl(-1, 1))
     .filter(lambda q: math.hypot(*q) > 0.2)
@@ -77,10 +69,6 @@ class Case:
     @property
     def flat(self) -> list[float]:
         return [*self.p, *self.v, *self.P, *self.V, *self.R.reshape(-1)]
-
-
-def tup(a: np.ndarray) -> tuple[float, float, float]:
-    return (float(a[0]), float(a[1]), float(a[2]))
 
 
 @st.composite
