@@ -19,13 +19,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 from aeromanip.controller.vec3 import Mat3, Vec3
 
 
-@dataclass(frozen=True)
-class DIEval:
+class DIEval(NamedTuple):
     """One evaluation of a bounded double-integrator law at (e, ve).
 
     u: the control (acceleration) [m/s^2]; du_de, du_dve: its Jacobians (3x3);
@@ -141,38 +140,45 @@ class SaturatedDoubleIntegrator:
         return self.pos_sat_amp + self.vel_sat_amp
 
     def evaluate(self, e: Vec3, ve: Vec3) -> DIEval:
-        a_s, a_r, k = self.pos_sat_amp, self.vel_sat_amp, self.lyap_weight
-        u = [0.0, 0.0, 0.0]
-        du_de = [0.0, 0.0, 0.0]
-        du_dve = [0.0, 0.0, 0.0]
-        dV_de = [0.0, 0.0, 0.0]
-        dV_dve = [0.0, 0.0, 0.0]
-        lyap = 0.0
-        rate_bound = 0.0
-        for i in range(3):
-            p = e[i]
-            v = ve[i]
-            qp = 1.0 + p * p
-            sp = math.sqrt(qp)
-            qv = 1.0 + v * v
-            sv = math.sqrt(qv)
-            sig = a_s * p / sp
-            dsig = a_s / (qp * sp)
-            rho = a_r * v / sv
-            om = shaping(v)
-            u[i] = -sig - rho
-            du_de[i] = -dsig
-            du_dve[i] = -a_r / (qv * sv)
-            dV_de[i] = k * sig + dsig * v
-            dV_dve[i] = k * om + sig
-            lyap += k * (a_s * (sp - 1.0) + shaping_integral(v)) + sig * v
-            rate_bound += k * (om * rho + sig * (om - v)) - dsig * v * v + sig * sig + sig * rho
-        return DIEval(
-            u=(u[0], u[1], u[2]),
-            du_de=((du_de[0], 0.0, 0.0), (0.0, du_de[1], 0.0), (0.0, 0.0, du_de[2])),
-            du_dve=((du_dve[0], 0.0, 0.0), (0.0, du_dve[1], 0.0), (0.0, 0.0, du_dve[2])),
-            lyap=lyap,
-            dlyap_de=(dV_de[0], dV_de[1], dV_de[2]),
-            dlyap_dve=(dV_dve[0], dV_dve[1], dV_dve[2]),
-            lyap_rate_bound=rate_bound,
-        )
+        return saturated_di(self.pos_sat_amp, self.vel_sat_amp, self.lyap_weight, e, ve)
+
+
+def _saturated_di_axis(
+    a_s: float, a_r: float, k: float, p: float, v: float
+) -> tuple[float, float, float, float, float, float, float]:
+    """One axis of the law of spec §5 at position error ``p`` and velocity error ``v``:
+    (u, du/dp, du/dv, dV/dp, dV/dv, V's share, W's share)."""
+    qp = 1.0 + p * p
+    sp = math.sqrt(qp)
+    qv = 1.0 + v * v
+    sv = math.sqrt(qv)
+    sig = a_s * p / sp
+    dsig = a_s / (qp * sp)
+    rho = a_r * v / sv
+    om = shaping(v)
+    return (
+        -sig - rho,
+        -dsig,
+        -a_r / (qv * sv),
+        k * sig + dsig * v,
+        k * om + sig,
+        k * (a_s * (sp - 1.0) + shaping_integral(v)) + sig * v,
+        k * (om * rho + sig * (om - v)) - dsig * v * v + sig * sig + sig * rho,
+    )
+
+
+def saturated_di(a_s: float, a_r: float, k: float, e: Vec3, ve: Vec3) -> DIEval:
+    """The component-wise law of spec §5 with amplitudes ``a_s``, ``a_r`` and Lyapunov weight
+    ``k`` at (e, ve) (:class:`SaturatedDoubleIntegrator`'s evaluation, on floats and tuples)."""
+    x = _saturated_di_axis(a_s, a_r, k, e[0], ve[0])
+    y = _saturated_di_axis(a_s, a_r, k, e[1], ve[1])
+    z = _saturated_di_axis(a_s, a_r, k, e[2], ve[2])
+    return DIEval(
+        u=(x[0], y[0], z[0]),
+        du_de=((x[1], 0.0, 0.0), (0.0, y[1], 0.0), (0.0, 0.0, z[1])),
+        du_dve=((x[2], 0.0, 0.0), (0.0, y[2], 0.0), (0.0, 0.0, z[2])),
+        lyap=0.0 + x[5] + y[5] + z[5],
+        dlyap_de=(x[3], y[3], z[3]),
+        dlyap_dve=(x[4], y[4], z[4]),
+        lyap_rate_bound=0.0 + x[6] + y[6] + z[6],
+    )

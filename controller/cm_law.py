@@ -18,14 +18,13 @@ has used dV_x1/dve, so the caller adds its part of varpi with :func:`quad_rate_f
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
-from aeromanip.controller.bounded_di import BoundedLaw
-from aeromanip.controller.vec3 import Vec3, add, axpy, cross, dot, matTvec, matvec, norm, perp, scale, sub
+from aeromanip.controller.bounded_di import BoundedLaw, DIEval
+from aeromanip.controller.vec3 import ZERO, Vec3, add, axpy, cross, dot, matTvec, matvec, norm, perp, scale, sub
 
 
-@dataclass(frozen=True)
-class CMLawOutput:
+class CMLawOutput(NamedTuple):
     """thrust_acc: u = r^T T* [m/s^2]; quad_rate: varpi [rad/s, world]; acc_cmd: T*;
     thrust_dir_cmd: n*; thrust_dir_err: xi1 = 1 - r^T n*; lyap: V_x1; lyap_rate_bound: W_x1;
     dlyap_dve: dV_x1/dve (used by the estimator)."""
@@ -54,10 +53,30 @@ def cm_law(
 ) -> CMLawOutput:
     """Evaluate (18) at x1 = (cm_pos_err, cm_vel_err, thrust_dir), spec §6; ``acc_shift`` [m/s^2]
     is added to T* (None: the paper's law)."""
-    r = thrust_dir
     di = di_law.evaluate(cm_pos_err, cm_vel_err)
+    shifted = acc_shift is not None
+    return cm_law_from_di(di, gravity, thrust_dir_weight, thrust_dir_gain, cm_vel_err, thrust_dir, cm_ref_acc,
+                          cm_ref_jerk, shifted, acc_shift if acc_shift is not None else ZERO)
+
+
+def cm_law_from_di(
+    di: DIEval,
+    gravity: float,
+    thrust_dir_weight: float,
+    thrust_dir_gain: float,
+    cm_vel_err: Vec3,
+    thrust_dir: Vec3,
+    cm_ref_acc: Vec3,
+    cm_ref_jerk: Vec3,
+    shifted: bool,
+    acc_shift: Vec3,
+) -> CMLawOutput:
+    """(18) from the bounded law's evaluation ``di`` at (e, ve), spec §6: what :func:`cm_law`
+    computes, on floats and tuples (the compiled path calls it too); ``acc_shift`` is added to T*
+    when ``shifted``."""
+    r = thrust_dir
     acc_cmd = add((cm_ref_acc[0], cm_ref_acc[1], cm_ref_acc[2] + gravity), di.u)
-    if acc_shift is not None:
+    if shifted:
         acc_cmd = add(acc_cmd, acc_shift)
     acc_norm = norm(acc_cmd)
     inv = 1.0 / acc_norm

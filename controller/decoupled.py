@@ -15,9 +15,10 @@ let a caller handle both models alike.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
-from aeromanip.controller.bounded_di import BoundedLaw, SaturatedDoubleIntegrator
-from aeromanip.controller.cm_law import CMLawOutput, cm_law, quad_rate_for_acc_rate
+from aeromanip.controller.bounded_di import BoundedLaw, DIEval, SaturatedDoubleIntegrator
+from aeromanip.controller.cm_law import CMLawOutput, cm_law_from_di, quad_rate_for_acc_rate
 from aeromanip.controller.estimator import (
     euler_step,
     euler_step_in_ball,
@@ -29,15 +30,16 @@ from aeromanip.controller.estimator import (
 from aeromanip.controller.heading import with_heading_rate
 from aeromanip.controller.link_law import LinkLawOutput, link_law
 from aeromanip.controller.params import Gains, ParameterError, VehicleParams
+from aeromanip.controller.references import Derivs
 from aeromanip.controller.transforms import (
     DecoupledCoords,
     PlantCoords,
-    cm_reference,
-    link_torque_from_acc,
-    plant_to_decoupled,
+    cm_reference_of,
+    link_torque_from_acc_of,
+    plant_to_decoupled_of,
 )
 from aeromanip.controller.types import Command, DistEst, RefSample, VehicleState
-from aeromanip.controller.vec3 import ZERO, Vec3, add, axpy, cross, dot, scale
+from aeromanip.controller.vec3 import ZERO, Mat3, Vec3, add, axpy, column, cross, dot, scale
 
 
 def dist_est_force(dist_est: DistEst, thrust_dir: Vec3) -> Vec3:
@@ -94,6 +96,138 @@ class ControlOutput:
     internals: ControlInternals
 
 
+class LawParams(NamedTuple):
+    """The numbers the law of spec §9 uses, flat (what :class:`DecoupledController` believes):
+    masses M, m [kg], link length L [m], gravity g, M+m and the centre-of-mass offset L m/(M+m)
+    as the vehicle parameters compute them; the gains; ``est_gain_link`` as used (0 with no load or
+    a locked joint); ``smooth``: the smooth projection (else KKK); ``link_control``: the joint
+    torque is computed (else 0, a locked joint)."""
+
+    quad_mass: float
+    load_mass: float
+    link_length: float
+    gravity: float
+    total_mass: float
+    cm_offset: float
+    pos_sat_amp: float
+    vel_sat_amp: float
+    di_lyap_weight: float
+    thrust_dir_weight: float
+    thrust_dir_gain: float
+    link_att_weight: float
+    link_att_gain: float
+    link_rate_weight: float
+    link_rate_gain: float
+    est_gain_cm: float
+    est_gain_link: float
+    dist_bound: float
+    proj_margin: float
+    smooth: bool
+    smooth_proj_order: int
+    smooth_proj_mu: float
+    heading_gain: float
+    link_control: bool
+
+
+class LawOutput(NamedTuple):
+    """One evaluation of the law, flat: the command (thrust U [N], rate varpi [rad/s, world],
+    joint torque tau [N m]), the estimate's rate and the internals of :class:`ControlInternals`."""
+
+    thrust: float
+    quad_rate: Vec3
+    link_torque: Vec3
+    dist_est_rate: DistEst
+    cm_pos_err: Vec3
+    cm_vel_err: Vec3
+    acc_cmd: Vec3
+    thrust_dir_cmd: Vec3
+    thrust_dir_err: float
+    link_err: float
+    link_rate_err: Vec3
+    lyap_cm: float
+    lyap_rate_cm: float
+    lyap_link: float
+    lyap_rate_link: float
+    est_input: DistEst
+    thrust_acc: float
+
+
+def law_coords(
+    p: LawParams, quad_pos: Vec3, quad_vel: Vec3, load_pos: Vec3, load_vel: Vec3, thrust_dir: Vec3,
+    ref_quad_pos: Derivs, ref_link_dir: Derivs,
+) -> tuple[Derivs, DecoupledCoords]:
+    """Step 1 of spec §9: the centre-of-mass reference p*_cm^(0..3) and the decoupled coordinates
+    x = T_z^x(t, z) (10) of the plant state."""
+    cm_ref = cm_reference_of(p.cm_offset, ref_quad_pos, ref_link_dir)
+    z = PlantCoords(load_pos, load_vel, quad_pos, quad_vel, thrust_dir)
+    return cm_ref, plant_to_decoupled_of(p.quad_mass, p.load_mass, p.link_length, cm_ref[0], cm_ref[1], z)
+
+
+def _laws(p: LawParams, x: DecoupledCoords, cm_ref: Derivs, di: DIEval, ref_link_dir: Derivs,
+          shifted: bool, acc_shift: Vec3) -> tuple[CMLawOutput, LinkLawOutput]:
+    x1 = cm_law_from_di(di, p.gravity, p.thrust_dir_weight, p.thrust_dir_gain, x.cm_vel_err, x.thrust_dir,
+                        cm_ref[2], cm_ref[3], shifted, acc_shift)
+    x2 = link_law(p.link_att_weight, p.link_att_gain, p.link_rate_weight, p.link_rate_gain,
+                  x.link_dir, x.link_rate, ref_link_dir[0], ref_link_dir[1], ref_link_dir[2])
+    return x1, x2
+
+
+def _law_output(p: LawParams, x: DecoupledCoords, x1: CMLawOutput, x2: LinkLawOutput, attitude: Mat3,
+                heading: float, thrust: float, quad_rate: Vec3, link_acc: Vec3, rate: DistEst,
+                y: DistEst) -> LawOutput:
+    """Steps 4-5 of spec §9: the torque (11) from the nominal u, the heading law's rate about r."""
+    if p.link_control:
+        torque = link_torque_from_acc_of(p.quad_mass, p.load_mass, p.link_length, x.link_dir, x.thrust_dir,
+                                         x1.thrust_acc, link_acc)
+    else:
+        torque = ZERO
+    quad_rate = with_heading_rate(quad_rate, attitude, heading, p.heading_gain)
+    return LawOutput(thrust, quad_rate, torque, rate, x.cm_pos_err, x.cm_vel_err, x1.acc_cmd, x1.thrust_dir_cmd,
+                     x1.thrust_dir_err, x2.link_err, x2.link_rate_err, x1.lyap, x1.lyap_rate_bound, x2.lyap,
+                     x2.lyap_rate_bound, y, x1.thrust_acc)
+
+
+def law_thrust(p: LawParams, x: DecoupledCoords, cm_ref: Derivs, di: DIEval, attitude: Mat3,
+               ref_link_dir: Derivs, heading: float, dist_est: float) -> LawOutput:
+    """Steps 2-5 of spec §9 with the paper's thrust disturbance model: b_hat [N] a float, U =
+    (M+m) u - b_hat, y = k_b1 r^T dV_x1/dve/(M+m) + k_b2 (S(n) r)^T dV_x2/dw/(L M) (15)."""
+    x1, x2 = _laws(p, x, cm_ref, di, ref_link_dir, False, ZERO)
+    tot = p.total_mass
+    thrust = tot * x1.thrust_acc - dist_est
+    y_b = p.est_gain_cm * dot(x.thrust_dir, x1.dlyap_dve) / tot
+    kb2 = p.est_gain_link
+    if kb2 != 0.0:
+        y_b += kb2 * dot(cross(x.link_dir, x.thrust_dir), x2.dlyap_dw) / (p.link_length * p.quad_mass)
+    if p.smooth:
+        rate = project_smooth(y_b, dist_est, p.dist_bound, p.proj_margin, p.smooth_proj_order, p.smooth_proj_mu)
+    else:
+        rate = project_kkk(y_b, dist_est, p.dist_bound, p.proj_margin)
+    return _law_output(p, x, x1, x2, attitude, heading, thrust, x1.quad_rate, x2.link_acc_cmd, rate, y_b)
+
+
+def law_force3(p: LawParams, x: DecoupledCoords, cm_ref: Derivs, di: DIEval, attitude: Mat3,
+               ref_link_dir: Derivs, heading: float, dist_est: Vec3) -> LawOutput:
+    """Steps 2-5 of spec §9 with the force model (controller/disturbance_force3.md §3-§4): d_hat
+    [N, world] a Vec3, T* = G + u_xi - d_hat/(M+m), U = (M+m) u, the estimate's rate fed forward
+    through T*', the link's commanded acceleration alpha - d_hat/(L M),
+    y = k_b1 dV_x1/dve/(M+m) + k_b2 (dV_x2/dw x n)/(L M), d_hat' = Proj(y, d_hat) on the ball."""
+    tot = p.total_mass
+    x1, x2 = _laws(p, x, cm_ref, di, ref_link_dir, True, scale(-1.0 / tot, dist_est))
+    inv_tot = 1.0 / tot
+    inv_lm = 1.0 / (p.link_length * p.quad_mass)
+    y = scale(p.est_gain_cm * inv_tot, x1.dlyap_dve)
+    kb2 = p.est_gain_link
+    if kb2 != 0.0:
+        y = axpy(kb2 * inv_lm, cross(x2.dlyap_dw, x.link_dir), y)
+    if p.smooth:
+        rate = project_smooth_ball(y, dist_est, p.dist_bound, p.proj_margin, p.smooth_proj_order, p.smooth_proj_mu)
+    else:
+        rate = project_kkk_ball(y, dist_est, p.dist_bound, p.proj_margin)
+    quad_rate = add(x1.quad_rate, quad_rate_for_acc_rate(x1.thrust_dir_cmd, x1.acc_cmd, scale(-inv_tot, rate)))
+    link_acc = axpy(-inv_lm, dist_est, x2.link_acc_cmd)
+    return _law_output(p, x, x1, x2, attitude, heading, tot * x1.thrust_acc, quad_rate, link_acc, rate, y)
+
+
 @dataclass(frozen=True)
 class DecoupledController:
     """The decoupled controller with the parameters it *believes* (spec §9).
@@ -121,6 +255,14 @@ class DecoupledController:
             g = self.gains
             law = SaturatedDoubleIntegrator(g.pos_sat_amp, g.vel_sat_amp, g.di_lyap_weight)
             object.__setattr__(self, "di_law", law)
+        veh, g = self.vehicle, self.gains
+        object.__setattr__(self, "_law_params", LawParams(
+            veh.quad_mass, veh.load_mass, veh.link_length, veh.gravity, veh.total_mass, veh.cm_offset,
+            g.pos_sat_amp, g.vel_sat_amp, g.di_lyap_weight, g.thrust_dir_weight, g.thrust_dir_gain,
+            g.link_att_weight, g.link_att_gain, g.link_rate_weight, g.link_rate_gain, g.est_gain_cm,
+            self.est_gain_link, g.dist_bound, g.proj_margin, g.projection == "smooth", int(g.smooth_proj_order),
+            g.smooth_proj_mu, g.heading_gain, self.link_control,
+        ))
         if self.gains.disturbance_model == "force3":
             assert self.di_law is not None
             g, veh = self.gains, self.vehicle
@@ -133,6 +275,20 @@ class DecoupledController:
                     f"estimate cannot cancel the thrust: ({g.dist_bound:g} + {g.proj_margin:g}) N / "
                     f"{veh.total_mass:g} kg = {acc:.3g} m/s^2, limit {margin:.3g} m/s^2",
                 )
+
+    @property
+    def law_params(self) -> LawParams:
+        """The numbers the law uses, flat (:func:`law_thrust`, :func:`law_force3`)."""
+        params: LawParams = self.__dict__["_law_params"]
+        return params
+
+    @property
+    def compilable(self) -> bool:
+        """Whether the law is the one the compiled path computes: spec §5's bounded law with the
+        gains' amplitudes (a custom ``di_law`` is evaluated in Python only)."""
+        law, g = self.di_law, self.gains
+        return (type(law) is SaturatedDoubleIntegrator and law.pos_sat_amp == g.pos_sat_amp
+                and law.vel_sat_amp == g.vel_sat_amp and law.lyap_weight == g.di_lyap_weight)
 
     def with_load_mass(self, load_mass: float) -> DecoupledController:
         """The same controller re-parametrised for a new load mass (centre of mass recomputed)."""
@@ -180,87 +336,33 @@ class DecoupledController:
         T* = G + u_xi - d_hat/(M+m), U = (M+m) r^T T*, T*' gains -d_hat'/(M+m), the link's
         commanded acceleration gains -d_hat/(L M), d_hat' = Proj(y, d_hat) with
         y = k_b1 dV_x1/dve/(M+m) + k_b2 S(n)^T dV_x2/dw/(L M))."""
-        veh, g = self.vehicle, self.gains
         law = self.di_law
         assert law is not None
-        force3 = g.disturbance_model == "force3"
-        if force3:
+        p = self.law_params
+        cm_ref, x = law_coords(p, state.quad_pos, state.quad_vel, state.load_pos, state.load_vel,
+                               column(state.attitude, 2), ref.quad_pos, ref.link_dir)
+        di = law.evaluate(x.cm_pos_err, x.cm_vel_err)
+        if self.gains.disturbance_model == "force3":
             if not (isinstance(dist_est, tuple) and len(dist_est) == 3):
                 raise TypeError(f"disturbance_model force3: the estimate d_hat is a 3-tuple, got {dist_est!r}")
-            acc_shift: Vec3 | None = scale(-1.0 / veh.total_mass, dist_est)
+            o = law_force3(p, x, cm_ref, di, state.attitude, ref.link_dir, ref.heading, dist_est)
         else:
             if isinstance(dist_est, tuple):
                 raise TypeError(f"disturbance_model thrust: the estimate b_hat is a float, got {dist_est!r}")
-            acc_shift = None
-        cm_ref = cm_reference(veh, ref)
-        z = PlantCoords(state.load_pos, state.load_vel, state.quad_pos, state.quad_vel, state.thrust_dir)
-        x = plant_to_decoupled(veh, cm_ref[0], cm_ref[1], z)
-        tot = veh.total_mass
-        x1 = cm_law(
-            law, veh.gravity, g.thrust_dir_weight, g.thrust_dir_gain,
-            x.cm_pos_err, x.cm_vel_err, x.thrust_dir, cm_ref[2], cm_ref[3],
-            acc_shift,
-        )
-        x2 = link_law(
-            g.link_att_weight, g.link_att_gain, g.link_rate_weight, g.link_rate_gain,
-            x.link_dir, x.link_rate, ref.link_dir[0], ref.link_dir[1], ref.link_dir[2],
-        )
-        y: DistEst
-        rate: DistEst
-        if isinstance(dist_est, tuple):
-            thrust, quad_rate, link_acc, y, rate = self._force3_terms(x, x1, x2, dist_est)
-        else:
-            thrust = tot * x1.thrust_acc - dist_est
-            quad_rate, link_acc = x1.quad_rate, x2.link_acc_cmd
-            y_b = g.est_gain_cm * dot(x.thrust_dir, x1.dlyap_dve) / tot
-            kb2 = self.est_gain_link
-            if kb2 != 0.0:
-                y_b += kb2 * dot(cross(x.link_dir, x.thrust_dir), x2.dlyap_dw) / (veh.link_length * veh.quad_mass)
-            if g.projection == "kkk":
-                rate = project_kkk(y_b, dist_est, g.dist_bound, g.proj_margin)
-            else:
-                rate = project_smooth(y_b, dist_est, g.dist_bound, g.proj_margin, g.smooth_proj_order, g.smooth_proj_mu)
-            y = y_b
-        if self.link_control:
-            torque = link_torque_from_acc(veh, x.link_dir, x.thrust_dir, x1.thrust_acc, link_acc)
-        else:
-            torque = ZERO
-        quad_rate = with_heading_rate(quad_rate, state.attitude, ref.heading, g.heading_gain)
+            o = law_thrust(p, x, cm_ref, di, state.attitude, ref.link_dir, ref.heading, dist_est)
         internals = ControlInternals(
-            cm_pos_err=x.cm_pos_err,
-            cm_vel_err=x.cm_vel_err,
-            acc_cmd=x1.acc_cmd,
-            thrust_dir_cmd=x1.thrust_dir_cmd,
-            thrust_dir_err=x1.thrust_dir_err,
-            link_err=x2.link_err,
-            link_rate_err=x2.link_rate_err,
-            lyap_cm=x1.lyap,
-            lyap_rate_cm=x1.lyap_rate_bound,
-            lyap_link=x2.lyap,
-            lyap_rate_link=x2.lyap_rate_bound,
-            est_input=y,
-            thrust_acc=x1.thrust_acc,
+            cm_pos_err=o.cm_pos_err,
+            cm_vel_err=o.cm_vel_err,
+            acc_cmd=o.acc_cmd,
+            thrust_dir_cmd=o.thrust_dir_cmd,
+            thrust_dir_err=o.thrust_dir_err,
+            link_err=o.link_err,
+            link_rate_err=o.link_rate_err,
+            lyap_cm=o.lyap_cm,
+            lyap_rate_cm=o.lyap_rate_cm,
+            lyap_link=o.lyap_link,
+            lyap_rate_link=o.lyap_rate_link,
+            est_input=o.est_input,
+            thrust_acc=o.thrust_acc,
         )
-        return ControlOutput(Command(thrust, quad_rate, torque), rate, internals)
-
-    def _force3_terms(
-        self, x: DecoupledCoords, x1: CMLawOutput, x2: LinkLawOutput, dist_est: Vec3
-    ) -> tuple[float, Vec3, Vec3, Vec3, Vec3]:
-        """force3's thrust U = (M+m) u, rate varpi (with the estimate's rate fed forward through
-        T*'), link acceleration alpha - d_hat/(L M), estimator input y and rate d_hat'."""
-        veh, g = self.vehicle, self.gains
-        inv_tot = 1.0 / veh.total_mass
-        inv_lm = 1.0 / (veh.link_length * veh.quad_mass)
-        y = scale(g.est_gain_cm * inv_tot, x1.dlyap_dve)
-        kb2 = self.est_gain_link
-        if kb2 != 0.0:
-            y = axpy(kb2 * inv_lm, cross(x2.dlyap_dw, x.link_dir), y)
-        if g.projection == "kkk":
-            rate = project_kkk_ball(y, dist_est, g.dist_bound, g.proj_margin)
-        else:
-            rate = project_smooth_ball(
-                y, dist_est, g.dist_bound, g.proj_margin, g.smooth_proj_order, g.smooth_proj_mu
-            )
-        quad_rate = add(x1.quad_rate, quad_rate_for_acc_rate(x1.thrust_dir_cmd, x1.acc_cmd, scale(-inv_tot, rate)))
-        link_acc = axpy(-inv_lm, dist_est, x2.link_acc_cmd)
-        return veh.total_mass * x1.thrust_acc, quad_rate, link_acc, y, rate
+        return ControlOutput(Command(o.thrust, o.quad_rate, o.link_torque), o.dist_est_rate, internals)

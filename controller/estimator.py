@@ -40,7 +40,7 @@ def project_smooth(
         return y
     s = 1.0 if dist_est >= 0.0 else -1.0
     ys = y * s
-    return y - level ** (order + 1) * 0.5 * (ys + math.sqrt(ys * ys + mu * mu)) * s
+    return y - math.pow(level, order + 1) * 0.5 * (ys + math.sqrt(ys * ys + mu * mu)) * s
 
 
 def ball_projection_level(dist_est: Vec3, dist_bound: float, margin: float) -> float:
@@ -74,7 +74,7 @@ def project_smooth_ball(
         return y
     inv = 1.0 / math.sqrt(dot(dist_est, dist_est))
     ys = dot(y, dist_est) * inv
-    return axpy(-(level ** (order + 1)) * 0.5 * (ys + math.sqrt(ys * ys + mu * mu)) * inv, dist_est, y)
+    return axpy(-math.pow(level, order + 1) * 0.5 * (ys + math.sqrt(ys * ys + mu * mu)) * inv, dist_est, y)
 
 
 def euler_step(dist_est: float, rate: float, dt: float, radius: float) -> float:

@@ -13,13 +13,12 @@ The law printed in the paper does not satisfy dV/dt = -W; spec §7 derives the o
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from aeromanip.controller.vec3 import Vec3, add, cross, dot, perp, scale, sub
 
 
-@dataclass(frozen=True)
-class LinkLawOutput:
+class LinkLawOutput(NamedTuple):
     """link_acc_cmd: alpha (perpendicular to n); link_rate_err: w_err; link_err: 1 - n^T n_d;
     lyap: V_x2; lyap_rate_bound: W_x2; dlyap_dw: dV_x2/dw = v_omega w_err."""
 

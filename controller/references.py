@@ -74,17 +74,22 @@ class CircleRef:
         _finite("phase", self.phase)
 
     def derivatives(self, t: float) -> Derivs:
-        w = 2.0 * math.pi * self.rev_per_s
-        a = w * t + self.phase
-        c, s = math.cos(a), math.sin(a)
-        r = self.radius
-        r1, r2, r3 = r * w, r * w * w, r * w * w * w
-        return (
-            add(self.center, (r * c, r * s, 0.0)),
-            (-r1 * s, r1 * c, 0.0),
-            (-r2 * c, -r2 * s, 0.0),
-            (r3 * s, -r3 * c, 0.0),
-        )
+        return circle_derivatives(self.center, self.radius, self.rev_per_s, self.phase, t)
+
+
+def circle_derivatives(center: Vec3, radius: float, rev_per_s: float, phase: float, t: float) -> Derivs:
+    """:class:`CircleRef`'s P*(t) and its derivatives up to order 3, on floats and tuples."""
+    w = 2.0 * math.pi * rev_per_s
+    a = w * t + phase
+    c, s = math.cos(a), math.sin(a)
+    r = radius
+    r1, r2, r3 = r * w, r * w * w, r * w * w * w
+    return (
+        add(center, (r * c, r * s, 0.0)),
+        (-r1 * s, r1 * c, 0.0),
+        (-r2 * c, -r2 * s, 0.0),
+        (r3 * s, -r3 * c, 0.0),
+    )
 
 
 @dataclass(frozen=True)
@@ -113,21 +118,28 @@ class SwingDirRef:
         _finite("frequency", self.frequency)
 
     def derivatives(self, t: float) -> Derivs:
-        a, f = self.amplitude, self.frequency
-        c, s = math.cos(f * t), math.sin(f * t)
-        g = a * c
-        g1 = -a * f * s
-        g2 = -a * f * f * c
-        g3 = a * f * f * f * s
-        sg, cg = math.sin(g), math.cos(g)
-        # F = sin: F' = cos, F'' = -sin, F''' = -cos;  F = cos: F' = -sin, F'' = -cos, F''' = sin
-        y1 = cg * g1
-        y2 = -sg * g1 * g1 + cg * g2
-        y3 = -cg * g1**3 - 3.0 * sg * g1 * g2 + cg * g3
-        z1 = -sg * g1
-        z2 = -cg * g1 * g1 - sg * g2
-        z3 = sg * g1**3 - 3.0 * cg * g1 * g2 - sg * g3
-        return ((0.0, sg, cg), (0.0, y1, z1), (0.0, y2, z2), (0.0, y3, z3))
+        return swing_derivatives(self.amplitude, self.frequency, t)
+
+
+def swing_derivatives(amplitude: float, frequency: float, t: float) -> Derivs:
+    """:class:`SwingDirRef`'s n_d(t) and its derivatives up to order 3, on floats and tuples
+    (the cube by ``math.pow``, as ``**`` computes it in Python: a compiled ``**`` multiplies)."""
+    a, f = amplitude, frequency
+    c, s = math.cos(f * t), math.sin(f * t)
+    g = a * c
+    g1 = -a * f * s
+    g2 = -a * f * f * c
+    g3 = a * f * f * f * s
+    sg, cg = math.sin(g), math.cos(g)
+    g1_cubed = math.pow(g1, 3.0)
+    # F = sin: F' = cos, F'' = -sin, F''' = -cos;  F = cos: F' = -sin, F'' = -cos, F''' = sin
+    y1 = cg * g1
+    y2 = -sg * g1 * g1 + cg * g2
+    y3 = -cg * g1_cubed - 3.0 * sg * g1 * g2 + cg * g3
+    z1 = -sg * g1
+    z2 = -cg * g1 * g1 - sg * g2
+    z3 = sg * g1_cubed - 3.0 * cg * g1 * g2 - sg * g3
+    return ((0.0, sg, cg), (0.0, y1, z1), (0.0, y2, z2), (0.0, y3, z3))
 
 
 @dataclass(frozen=True)

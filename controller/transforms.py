@@ -7,7 +7,7 @@ position and velocity, thrust direction); ``x = (e, ve, r, n, w)`` the decoupled
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from aeromanip.controller.params import VehicleParams
 from aeromanip.controller.references import Derivs
@@ -15,8 +15,7 @@ from aeromanip.controller.types import RefSample
 from aeromanip.controller.vec3 import E3, Vec3, add, axpy, cross, dot, norm, scale, sub
 
 
-@dataclass(frozen=True)
-class PlantCoords:
+class PlantCoords(NamedTuple):
     """z of spec §2: load_pos p, load_vel v, quad_pos P, quad_vel V, thrust_dir r."""
 
     load_pos: Vec3
@@ -26,8 +25,7 @@ class PlantCoords:
     thrust_dir: Vec3
 
 
-@dataclass(frozen=True)
-class DecoupledCoords:
+class DecoupledCoords(NamedTuple):
     """x of spec §3: cm_pos_err e, cm_vel_err ve, thrust_dir r, link_dir n, link_rate w."""
 
     cm_pos_err: Vec3
@@ -39,14 +37,24 @@ class DecoupledCoords:
 
 def cm_reference(vehicle: VehicleParams, ref: RefSample) -> Derivs:
     """p*_cm^(k) = P*^(k) - (L m/(M+m)) n_d^(k), k = 0..3 (spec §3, §12)."""
-    c = -vehicle.cm_offset
-    q, n = ref.quad_pos, ref.link_dir
+    return cm_reference_of(vehicle.cm_offset, ref.quad_pos, ref.link_dir)
+
+
+def cm_reference_of(cm_offset: float, quad_pos: Derivs, link_dir: Derivs) -> Derivs:
+    """:func:`cm_reference` with the offset ``cm_offset`` = L m/(M+m) [m] and the references' derivatives."""
+    c = -cm_offset
+    q, n = quad_pos, link_dir
     return (axpy(c, n[0], q[0]), axpy(c, n[1], q[1]), axpy(c, n[2], q[2]), axpy(c, n[3], q[3]))
 
 
 def cm_pos_vel(vehicle: VehicleParams, z: PlantCoords) -> tuple[Vec3, Vec3]:
     """p_cm = (M P + m p)/(M+m) and v_cm likewise (6)."""
-    big, small = vehicle.quad_mass, vehicle.load_mass
+    return cm_pos_vel_of(vehicle.quad_mass, vehicle.load_mass, z)
+
+
+def cm_pos_vel_of(quad_mass: float, load_mass: float, z: PlantCoords) -> tuple[Vec3, Vec3]:
+    """:func:`cm_pos_vel` with the masses M, m [kg]."""
+    big, small = quad_mass, load_mass
     tot = big + small
     a, b = big / tot, small / tot
     P, V, p, v = z.quad_pos, z.quad_vel, z.load_pos, z.load_vel
@@ -61,10 +69,17 @@ def plant_to_decoupled(
 ) -> DecoupledCoords:
     """x = T_z^x(t, z) (10): e = p_cm - p*_cm, ve = v_cm - p*_cm', r, n = (P-p)/||P-p||,
     w = S(n)(V - v)/L."""
-    p_cm, v_cm = cm_pos_vel(vehicle, z)
+    return plant_to_decoupled_of(vehicle.quad_mass, vehicle.load_mass, vehicle.link_length, cm_ref_pos, cm_ref_vel, z)
+
+
+def plant_to_decoupled_of(
+    quad_mass: float, load_mass: float, link_length: float, cm_ref_pos: Vec3, cm_ref_vel: Vec3, z: PlantCoords
+) -> DecoupledCoords:
+    """:func:`plant_to_decoupled` with M, m [kg] and L [m]."""
+    p_cm, v_cm = cm_pos_vel_of(quad_mass, load_mass, z)
     d = sub(z.quad_pos, z.load_pos)
     n = scale(1.0 / norm(d), d)
-    w = scale(1.0 / vehicle.link_length, cross(n, sub(z.quad_vel, z.load_vel)))
+    w = scale(1.0 / link_length, cross(n, sub(z.quad_vel, z.load_vel)))
     return DecoupledCoords(sub(p_cm, cm_ref_pos), sub(v_cm, cm_ref_vel), z.thrust_dir, n, w)
 
 
@@ -93,7 +108,16 @@ def link_torque_from_acc(
     """The torque row of T_ux^uz (11): tau = L^2 (M m/(M+m)) S(n)(alpha - ((M+m)u/(L M)) r).
 
     ``thrust_acc`` is u = U/(M+m) [m/s^2] (the nominal one, spec §9 step 4)."""
-    big, small, L = vehicle.quad_mass, vehicle.load_mass, vehicle.link_length
+    return link_torque_from_acc_of(vehicle.quad_mass, vehicle.load_mass, vehicle.link_length, link_dir, thrust_dir,
+                                   thrust_acc, link_acc_cmd)
+
+
+def link_torque_from_acc_of(
+    quad_mass: float, load_mass: float, link_length: float, link_dir: Vec3, thrust_dir: Vec3, thrust_acc: float,
+    link_acc_cmd: Vec3,
+) -> Vec3:
+    """:func:`link_torque_from_acc` with M, m [kg] and L [m]."""
+    big, small, L = quad_mass, load_mass, link_length
     tot = big + small
     k = L * L * big * small / tot
     a = axpy(-tot * thrust_acc / (L * big), thrust_dir, link_acc_cmd)

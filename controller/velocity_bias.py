@@ -64,25 +64,16 @@ class VelocityBiasObserver:
     def gains(self, period: float) -> tuple[float, float]:
         """(g1, g2) for a double pole at zeta = exp(-bandwidth period) of the error recursion."""
         require_positive("period", period)
-        zeta = math.exp(-self.bandwidth * period)
-        return 1.0 - zeta * zeta, (1.0 - zeta) * (1.0 - zeta)
+        return velocity_bias_gains(self.bandwidth, period)
 
     def update(self, est: VelocityBiasEstimate, state: VehicleState, period: float) -> VelocityBiasEstimate:
         """One tick: the measurement ``state`` arrived ``period`` [s] after the previous one."""
         if not self.enabled:
             return est
         g1, g2 = self.gains(period)
-        P, V, Vp, Ph, b = state.quad_pos, state.quad_vel, est.last_vel, est.pos_est, est.bias_est
-        h = 0.5 * period
-        pos: list[float] = [0.0, 0.0, 0.0]
-        bias: list[float] = [0.0, 0.0, 0.0]
-        k = g2 / period
-        for i in range(3):
-            pred = Ph[i] + h * (Vp[i] + V[i]) - period * b[i]
-            eps = P[i] - pred
-            pos[i] = pred + g1 * eps
-            bias[i] = b[i] - k * eps
-        return VelocityBiasEstimate((pos[0], pos[1], pos[2]), (bias[0], bias[1], bias[2]), V)
+        pos, bias = velocity_bias_step(est.pos_est, est.bias_est, est.last_vel, state.quad_pos, state.quad_vel,
+                                       period, g1, g2)
+        return VelocityBiasEstimate(pos, bias, state.quad_vel)
 
     def corrected(self, state: VehicleState, est: VelocityBiasEstimate) -> VehicleState:
         """The state the controller should use: both velocities minus b_hat_v (``state`` itself
@@ -91,3 +82,27 @@ class VelocityBiasObserver:
             return state
         b = est.bias_est
         return replace(state, quad_vel=sub(state.quad_vel, b), load_vel=sub(state.load_vel, b))
+
+
+def velocity_bias_gains(bandwidth: float, period: float) -> tuple[float, float]:
+    """(g1, g2) = (1 - zeta^2, (1 - zeta)^2), zeta = exp(-bandwidth period)."""
+    zeta = math.exp(-bandwidth * period)
+    return 1.0 - zeta * zeta, (1.0 - zeta) * (1.0 - zeta)
+
+
+def _velocity_bias_axis(pos_est: float, bias_est: float, last_vel: float, pos: float, vel: float, period: float,
+                        g1: float, g2: float) -> tuple[float, float]:
+    pred = pos_est + 0.5 * period * (last_vel + vel) - period * bias_est
+    eps = pos - pred
+    return pred + g1 * eps, bias_est - g2 / period * eps
+
+
+def velocity_bias_step(pos_est: Vec3, bias_est: Vec3, last_vel: Vec3, quad_pos: Vec3, quad_vel: Vec3,
+                       period: float, g1: float, g2: float) -> tuple[Vec3, Vec3]:
+    """One tick of the observer on floats and tuples: (P_hat, b_hat_v) after the measurement
+    (``quad_pos``, ``quad_vel``) with gains (g1, g2), ``period`` [s] after the previous one
+    (measured velocity then ``last_vel``)."""
+    x = _velocity_bias_axis(pos_est[0], bias_est[0], last_vel[0], quad_pos[0], quad_vel[0], period, g1, g2)
+    y = _velocity_bias_axis(pos_est[1], bias_est[1], last_vel[1], quad_pos[1], quad_vel[1], period, g1, g2)
+    z = _velocity_bias_axis(pos_est[2], bias_est[2], last_vel[2], quad_pos[2], quad_vel[2], period, g1, g2)
+    return (x[0], y[0], z[0]), (x[1], y[1], z[1])

@@ -4,7 +4,7 @@ the plant (spec §2) it is derived from."""
 from __future__ import annotations
 
 import math
-from dataclasses import astuple, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -98,11 +98,11 @@ def cases(draw: st.DrawFn) -> Case:
 
 
 def x_array(x: DecoupledCoords) -> np.ndarray:
-    return np.array([c for part in astuple(x) for c in part])
+    return np.array([c for part in x for c in part])
 
 
 def z_array(z: PlantCoords) -> np.ndarray:
-    return np.array([c for part in astuple(z) for c in part])
+    return np.array([c for part in z for c in part])
 
 
 def coords_at(c: Case, t: float, s: list[float]) -> np.ndarray:
