@@ -40,7 +40,7 @@ from aeromanip.mission.events import (
     PhaseStarted,
     Released,
 )
-from aeromanip.mission.mission_model import Mission, ObjectSpec
+from aeromanip.mission.mission_model import FENCE_TOLERANCE, Mission, ObjectSpec, box_contains
 from aeromanip.mission.phase_reference import FixedDirection, Phase, PhaseReference
 from aeromanip.mission.trajectory import DirectionBlend, Segment, segment_duration
 from aeromanip.vehicles.vehicle import GRASP, LAND, RELEASE, ActionKind, ActionOutcome, VehicleAction
@@ -77,6 +77,64 @@ LIFT_CHECK_NOISE_WINDOW = 2.0  # s
 LIFT_CHECK_GRIPPER_WAIT = 0.35
 # A mission that has not ended after this many seconds beyond its nominal length is aborted.
 MISSION_OVERRUN_LIMIT = 300.0
+
+
+# -- the per-tick checks, on floats and tuples (the compiled path calls these same functions) --
+
+SAFE = 0
+QUAD_OUTSIDE_FENCE = 1
+TIP_OUTSIDE_FENCE = 2
+POSITION_ERROR_TOO_LARGE = 3
+GATE_HOLDS = 0
+GATE_PAUSES = 1
+GATE_RESUMES = 2
+
+
+def position_error(quad_pos: Vec3, ref_pos: Vec3) -> float:
+    """||P - P*|| [m], the error the gate, the safety check and the statistics use."""
+    return norm(sub(quad_pos, ref_pos))
+
+
+def safety_breach(fence_min: Vec3, fence_max: Vec3, quad_pos: Vec3, load_pos: Vec3, err: float,
+                  max_pos_err: float) -> int:
+    """Which safety limit the tick breaks: :data:`SAFE`, :data:`QUAD_OUTSIDE_FENCE`,
+    :data:`TIP_OUTSIDE_FENCE` or :data:`POSITION_ERROR_TOO_LARGE` (checked in that order)."""
+    if not box_contains(fence_min, fence_max, quad_pos, FENCE_TOLERANCE):
+        return QUAD_OUTSIDE_FENCE
+    if not box_contains(fence_min, fence_max, load_pos, FENCE_TOLERANCE):
+        return TIP_OUTSIDE_FENCE
+    if err > max_pos_err:
+        return POSITION_ERROR_TOO_LARGE
+    return SAFE
+
+
+def gate_transition(paused: bool, err: float, tolerance: float) -> int:
+    """The tolerance gate at a tick: :data:`GATE_PAUSES` (running, error above the tolerance),
+    :data:`GATE_RESUMES` (paused, error back below GATE_RESUME_FRACTION of it) or :data:`GATE_HOLDS`."""
+    if not paused:
+        return GATE_PAUSES if err > tolerance else GATE_HOLDS
+    return GATE_RESUMES if err <= GATE_RESUME_FRACTION * tolerance else GATE_HOLDS
+
+
+def phase_complete(warp_target: float, progress: float, duration: float) -> bool:
+    """Whether the phase is over: running (not slowed to a stop) and its progress at its duration."""
+    return warp_target == 1.0 and progress >= duration - 1e-9
+
+
+def phase_overrun(t: float, started: float, duration: float) -> bool:
+    """Whether the phase has run PHASE_OVERRUN_LIMIT past its nominal duration."""
+    return t - started > duration + PHASE_OVERRUN_LIMIT
+
+
+def lift_mismatch(vertical_dist_est: float, before: float, bound: float, err: float) -> bool:
+    """Whether the lift check sees a missed grasp: the estimate's vertical component moved by
+    more than ``bound`` [N] from ``before``, or the position error exceeds LIFT_CHECK_MAX_ERROR."""
+    return abs(vertical_dist_est - before) > bound or err > LIFT_CHECK_MAX_ERROR
+
+
+def mission_overdue(t: float, deadline: float) -> bool:
+    """Whether the mission has run past its deadline [s]."""
+    return t > deadline
 
 
 @dataclass
@@ -293,11 +351,6 @@ class MissionExecutor:
             yield RELEASE
         return held
 
-    def _lift_mismatch(self, err: float) -> bool:
-        assert self._lift_watch is not None
-        before, bound = self._lift_watch
-        return abs(self.vertical_dist_est - before) > bound or err > LIFT_CHECK_MAX_ERROR
-
     def _abort_script(self) -> Generator[ScriptStep, ActionOutcome | None, None]:
         m = self.mission
         if m.safety.safe_action == "hold":
@@ -395,7 +448,7 @@ class MissionExecutor:
             return self._land(t)
         self.reference.warp.commit(t)
         ref = self.reference.sample(t)
-        err = norm(sub(state.quad_pos, ref.quad_pos[0]))
+        err = position_error(state.quad_pos, ref.quad_pos[0])
         stats = prog.phases[-1]
         stats.samples += 1
         stats.sum_sq_err += err * err
@@ -406,7 +459,7 @@ class MissionExecutor:
             if reason is not None:
                 self.abort(reason)
         action = self._step_phase(t, err, ref)
-        if t > self._deadline and not self._aborting:
+        if mission_overdue(t, self._deadline) and not self._aborting:
             self.abort(f"the mission ran past {self._deadline - self._t0:.0f} s")
         return action
 
@@ -424,39 +477,42 @@ class MissionExecutor:
             return None
         if phase.gated and not self._aborting:
             self._gate(t, err, phase)
-        if self._lift_watch is not None and not self._aborting and self._lift_mismatch(err):
+        if self._lift_watch is not None and not self._aborting and lift_mismatch(
+                self.vertical_dist_est, self._lift_watch[0], self._lift_watch[1], err):
             self._lift_failed = True  # a missed grasp with the mass switched climbs: stop at once
             self._pos, self._dir = ref.quad_pos[0], ref.link_dir[0]
             return self._next_phase(t)
-        if warp.target == 1.0 and self.reference.progress(t) >= phase.duration - 1e-9:
+        if phase_complete(warp.target, self.reference.progress(t), phase.duration):
             return self._next_phase(t)
-        if t - self._phase_started > phase.duration + PHASE_OVERRUN_LIMIT and not self._aborting:
+        if phase_overrun(t, self._phase_started, phase.duration) and not self._aborting:
             self.abort(f"phase {phase.name} ran {PHASE_OVERRUN_LIMIT:g} s past its nominal duration")
         return None
 
     def _gate(self, t: float, err: float, phase: Phase) -> None:
         tol = self.mission.profile.gate_tolerance
         warp = self.reference.warp
+        change = gate_transition(self._paused is not None, err, tol)
         if self._paused is None:
-            if err > tol:
+            if change == GATE_PAUSES:
                 warp.set_target(t, 0.0)
                 self._paused = GatePause(phase.name, phase.task, t, peak_error_m=err)
                 self.progress.gate_pauses.append(self._paused)
                 self.emit(t, phase.name, phase.task, GatePaused(err, tol))
         else:
             self._paused.peak_error_m = max(self._paused.peak_error_m, err)
-            if err <= GATE_RESUME_FRACTION * tol:
+            if change == GATE_RESUMES:
                 warp.set_target(t, 1.0)
                 self._close_pause(t)
 
     def _safety(self, state: VehicleState, err: float) -> str | None:
-        fence = self.mission.world.geofence
-        if not fence.contains(state.quad_pos):
+        fence, limit = self.mission.world.geofence, self.mission.safety.max_pos_err
+        breach = safety_breach(fence.min, fence.max, state.quad_pos, state.load_pos, err, limit)
+        if breach == QUAD_OUTSIDE_FENCE:
             return f"geofence: quadrotor at {_fmt(state.quad_pos)} left the box {_fmt(fence.min)}..{_fmt(fence.max)}"
-        if not fence.contains(state.load_pos):
+        if breach == TIP_OUTSIDE_FENCE:
             return f"geofence: link tip at {_fmt(state.load_pos)} left the box {_fmt(fence.min)}..{_fmt(fence.max)}"
-        if err > self.mission.safety.max_pos_err:
-            return f"position error {err:.3f} m exceeds safety.max_pos_err {self.mission.safety.max_pos_err:g} m"
+        if breach == POSITION_ERROR_TOO_LARGE:
+            return f"position error {err:.3f} m exceeds safety.max_pos_err {limit:g} m"
         return None
 
     def _land(self, t: float) -> VehicleAction | None:

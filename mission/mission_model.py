@@ -91,6 +91,16 @@ class VehicleSpec:
         return (self.quad_mass + self.tip_mass(object_mass)) * self.gravity
 
 
+FENCE_TOLERANCE = 1e-9
+"""Slack [m] of the geofence's boundary."""
+
+
+def box_contains(lo: Vec3, hi: Vec3, p: Vec3, tol: float) -> bool:
+    """Whether point ``p`` is in the box [lo, hi] (boundary included, ``tol`` of slack)."""
+    return (lo[0] - tol <= p[0] <= hi[0] + tol and lo[1] - tol <= p[1] <= hi[1] + tol
+            and lo[2] - tol <= p[2] <= hi[2] + tol)
+
+
 @dataclass(frozen=True)
 class Geofence:
     """An axis-aligned box [m] that the quadrotor and the link tip must stay in; ``min`` < ``max``
@@ -99,9 +109,9 @@ class Geofence:
     min: Vec3 = key("vec3")
     max: Vec3 = key("vec3")
 
-    def contains(self, p: Vec3, tol: float = 1e-9) -> bool:
+    def contains(self, p: Vec3, tol: float = FENCE_TOLERANCE) -> bool:
         """Whether point ``p`` [m] is inside the box (boundary included, ``tol`` m of slack)."""
-        return all(self.min[i] - tol <= p[i] <= self.max[i] + tol for i in range(3))
+        return box_contains(self.min, self.max, p, tol)
 
 
 @dataclass(frozen=True)

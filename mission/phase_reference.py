@@ -9,7 +9,15 @@ from typing import Protocol
 from aeromanip.controller.references import Derivs
 from aeromanip.controller.types import RefSample
 from aeromanip.controller.vec3 import ZERO, Vec3
-from aeromanip.mission.trajectory import DirectionBlend, Segment, TimeWarp, warp_derivs
+from aeromanip.mission.trajectory import (
+    DirectionBlend,
+    Segment,
+    TimeWarp,
+    WarpState,
+    blend_derivatives,
+    segment_derivatives,
+    warp_derivs,
+)
 
 
 class Path(Protocol):
@@ -58,8 +66,28 @@ class PhaseReference:
         return self.warp.sample(t)[0]
 
     def sample(self, t: float) -> RefSample:
-        w = self.warp.sample(t)
-        sigma = w[0]
-        pos = warp_derivs(self.phase.pos_path.derivatives(sigma), w)
-        direction = warp_derivs(self.phase.dir_path.derivatives(sigma), w)
+        ph = self.phase
+        seg, dp = ph.pos_path, ph.dir_path
+        if isinstance(dp, DirectionBlend):
+            blend, start, duration = True, dp.start, dp.duration
+        else:
+            blend, start, duration = False, dp.direction, 0.0
+        pos, direction = phase_sample(seg.start, seg.end, seg.duration, blend, start, ph.end_dir, duration,
+                                      self.warp.sample(t))
         return RefSample(pos, direction, self.heading)
+
+
+def phase_sample(
+    seg_start: Vec3, seg_end: Vec3, seg_duration: float, blend: bool, dir_start: Vec3, dir_end: Vec3,
+    dir_duration: float, warp: WarpState,
+) -> tuple[Derivs, Derivs]:
+    """A phase's position and link-direction references with their time derivatives at the time
+    warp ``warp`` (sigma and its derivatives): the segment and the direction (a blend from
+    ``dir_start`` to ``dir_end``, or fixed at ``dir_end``) at sigma, composed with the warp."""
+    sigma = warp[0]
+    pos = warp_derivs(segment_derivatives(seg_start, seg_end, seg_duration, sigma), warp)
+    if blend:
+        d = blend_derivatives(dir_start, dir_end, dir_duration, sigma)
+    else:
+        d = (dir_end, ZERO, ZERO, ZERO)
+    return pos, warp_derivs(d, warp)

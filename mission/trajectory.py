@@ -63,12 +63,17 @@ class Segment:
     duration: float
 
     def derivatives(self, u: float) -> Derivs:
-        if self.duration <= 0.0:
-            return (self.end, ZERO, ZERO, ZERO)
-        T = self.duration
-        s, s1, s2, s3 = septic(u / T)
-        d = sub(self.end, self.start)
-        return (axpy(s, d, self.start), scale(s1 / T, d), scale(s2 / (T * T), d), scale(s3 / (T * T * T), d))
+        return segment_derivatives(self.start, self.end, self.duration, u)
+
+
+def segment_derivatives(start: Vec3, end: Vec3, duration: float, u: float) -> Derivs:
+    """:class:`Segment`'s point and derivatives at progress ``u`` [s], on floats and tuples."""
+    if duration <= 0.0:
+        return (end, ZERO, ZERO, ZERO)
+    T = duration
+    s, s1, s2, s3 = septic(u / T)
+    d = sub(end, start)
+    return (axpy(s, d, start), scale(s1 / T, d), scale(s2 / (T * T), d), scale(s3 / (T * T * T), d))
 
 
 @dataclass(frozen=True)
@@ -81,31 +86,40 @@ class DirectionBlend:
     duration: float
 
     def derivatives(self, u: float) -> Derivs:
-        a, b = self.start, self.end
-        c = max(-1.0, min(1.0, dot(a, b)))
-        total = math.acos(c)
-        if total < 1e-12 or self.duration <= 0.0:
-            return (b if self.duration <= 0.0 or u >= self.duration else a, ZERO, ZERO, ZERO)
-        axis = cross(a, b)
-        if norm(axis) < 1e-9:  # opposite directions: any perpendicular axis
-            axis = cross(a, (1.0, 0.0, 0.0)) if abs(a[0]) < 0.9 else cross(a, (0.0, 1.0, 0.0))
-        axis = scale(1.0 / norm(axis), axis)
-        q = cross(axis, a)
-        T = self.duration
-        s, s1, s2, s3 = septic(u / T)
-        th, th1, th2, th3 = total * s, total * s1 / T, total * s2 / (T * T), total * s3 / (T * T * T)
-        ct, st = math.cos(th), math.sin(th)
-        n = add(scale(ct, a), scale(st, q))
-        m = add(scale(-st, a), scale(ct, q))
-        return (
-            n,
-            scale(th1, m),
-            sub(scale(th2, m), scale(th1 * th1, n)),
-            sub(scale(th3 - th1**3, m), scale(3.0 * th1 * th2, n)),
-        )
+        return blend_derivatives(self.start, self.end, self.duration, u)
+
+
+def blend_derivatives(start: Vec3, end: Vec3, duration: float, u: float) -> Derivs:
+    """:class:`DirectionBlend`'s direction and derivatives at progress ``u`` [s], on floats and
+    tuples (the cube by ``math.pow``, as ``**`` computes it in Python)."""
+    a, b = start, end
+    c = max(-1.0, min(1.0, dot(a, b)))
+    total = math.acos(c)
+    if total < 1e-12 or duration <= 0.0:
+        return (b if duration <= 0.0 or u >= duration else a, ZERO, ZERO, ZERO)
+    axis = cross(a, b)
+    if norm(axis) < 1e-9:  # opposite directions: any perpendicular axis
+        axis = cross(a, (1.0, 0.0, 0.0)) if abs(a[0]) < 0.9 else cross(a, (0.0, 1.0, 0.0))
+    axis = scale(1.0 / norm(axis), axis)
+    q = cross(axis, a)
+    T = duration
+    s, s1, s2, s3 = septic(u / T)
+    th, th1, th2, th3 = total * s, total * s1 / T, total * s2 / (T * T), total * s3 / (T * T * T)
+    ct, st = math.cos(th), math.sin(th)
+    n = add(scale(ct, a), scale(st, q))
+    m = add(scale(-st, a), scale(ct, q))
+    return (
+        n,
+        scale(th1, m),
+        sub(scale(th2, m), scale(th1 * th1, n)),
+        sub(scale(th3 - math.pow(th1, 3.0), m), scale(3.0 * th1 * th2, n)),
+    )
 
 
 # -- the time warp ---------------------------------------------------------------------------
+
+WarpState = tuple[float, float, float, float]
+"""(sigma, its first, second and third time derivatives) of a time warp."""
 
 WARP_BANDWIDTH = 6.0
 """Pole [rad/s] of the critically damped filter that slows and restarts a phase's progress:
@@ -137,35 +151,35 @@ class TimeWarp:
 
     t0: float
     omega: float = WARP_BANDWIDTH
-    state: tuple[float, float, float, float] = (0.0, 1.0, 0.0, 0.0)
+    state: WarpState = (0.0, 1.0, 0.0, 0.0)
     target: float = 1.0
     _cache: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
 
-    def _propagate(self, dt: float) -> tuple[float, float, float, float]:
+    def _propagate(self, dt: float) -> WarpState:
         if dt <= 0.0:
             return self.state
-        if self.state[1:] == (self.target, 0.0, 0.0):  # steady: closed form, no rounding drift
-            return (self.state[0] + self.target * dt, self.target, 0.0, 0.0)
-        key = round(dt * 1e9)
+        if warp_is_steady(self.state, self.target):  # steady: closed form, no rounding drift
+            return warp_steady(self.state, self.target, dt)
+        return warp_apply(self.matrix(dt), self.state, self.target)
+
+    def matrix(self, dt: float) -> np.ndarray:
+        """The filter's transition matrix over ``dt`` [s] (rounded to whole ns), cached."""
+        key = warp_key(dt)
         m = self._cache.get(key)
         if m is None:
-            m = expm(_warp_matrix(self.omega) * (key * 1e-9))
+            m = warp_transition(self.omega, key)
             if len(self._cache) < 64:
                 self._cache[key] = m
-        x = m @ np.array([*self.state, self.target])
-        return (float(x[0]), float(x[1]), float(x[2]), float(x[3]))
+        return m
 
-    def sample(self, t: float) -> tuple[float, float, float, float]:
+    def sample(self, t: float) -> WarpState:
         return self._propagate(t - self.t0)
 
     def commit(self, t: float) -> None:
         """Move the stored state to ``t`` (call once per control tick): later samples then
         propagate over short, repeated intervals whose matrix exponentials are cached. A state
         within 1e-12 of steady snaps to it."""
-        x = self._propagate(t - self.t0)
-        if abs(x[1] - self.target) < 1e-12 and abs(x[2]) < 1e-12 and abs(x[3]) < 1e-12:
-            x = (x[0], self.target, 0.0, 0.0)
-        self.state = x
+        self.state = warp_snapped(self._propagate(t - self.t0), self.target)
         self.t0 = t
 
     def set_target(self, t: float, target: float) -> None:
@@ -177,10 +191,59 @@ class TimeWarp:
     @property
     def stopped(self) -> bool:
         """True when progress has (numerically) stopped."""
-        return self.target == 0.0 and all(abs(v) < 1e-6 for v in self.state[1:])
+        return warp_stopped(self.state, self.target)
 
 
-def warp_derivs(path: Derivs, warp: tuple[float, float, float, float]) -> Derivs:
+def warp_key(dt: float) -> int:
+    """The cache key of a propagation over ``dt`` [s]: whole nanoseconds."""
+    return round(dt * 1e9)
+
+
+def warp_transition(omega: float, key: int) -> np.ndarray:
+    """expm(A key 1e-9 s): the filter's transition matrix over ``key`` ns (scipy, computed once per
+    step size; both paths use it)."""
+    return np.asarray(expm(_warp_matrix(omega) * (key * 1e-9)), dtype=np.float64)
+
+
+def warp_is_steady(state: WarpState, target: float) -> bool:
+    """Whether the warp runs steadily at its target (lam = target, lam' = lam'' = 0)."""
+    return state[1] == target and state[2] == 0.0 and state[3] == 0.0
+
+
+def warp_steady(state: WarpState, target: float, dt: float) -> WarpState:
+    """A steady warp ``dt`` [s] later (closed form)."""
+    return (state[0] + target * dt, target, 0.0, 0.0)
+
+
+def warp_apply(m: np.ndarray, state: WarpState, target: float) -> WarpState:
+    """The first four rows of ``m`` applied to (sigma, lam, lam', lam'', target), each sum in
+    column order (one definition for both paths)."""
+    x = (state[0], state[1], state[2], state[3], target)
+    out0 = 0.0
+    out1 = 0.0
+    out2 = 0.0
+    out3 = 0.0
+    for j in range(5):
+        out0 += m[0, j] * x[j]
+        out1 += m[1, j] * x[j]
+        out2 += m[2, j] * x[j]
+        out3 += m[3, j] * x[j]
+    return (out0, out1, out2, out3)
+
+
+def warp_snapped(x: WarpState, target: float) -> WarpState:
+    """``x`` snapped to steady when within 1e-12 of it."""
+    if abs(x[1] - target) < 1e-12 and abs(x[2]) < 1e-12 and abs(x[3]) < 1e-12:
+        return (x[0], target, 0.0, 0.0)
+    return x
+
+
+def warp_stopped(state: WarpState, target: float) -> bool:
+    """Whether progress has (numerically) stopped."""
+    return target == 0.0 and abs(state[1]) < 1e-6 and abs(state[2]) < 1e-6 and abs(state[3]) < 1e-6
+
+
+def warp_derivs(path: Derivs, warp: WarpState) -> Derivs:
     """Chain rule for ``path(sigma(t))``: given the path's derivatives in sigma at sigma(t) and
     (sigma, sigma', sigma'', sigma'''), the derivatives in t up to order 3."""
     _, w1, w2, w3 = warp
@@ -189,5 +252,5 @@ def warp_derivs(path: Derivs, warp: tuple[float, float, float, float]) -> Derivs
         p0,
         scale(w1, p1),
         add(scale(w1 * w1, p2), scale(w2, p1)),
-        add(add(scale(w1**3, p3), scale(3.0 * w1 * w2, p2)), scale(w3, p1)),
+        add(add(scale(math.pow(w1, 3.0), p3), scale(3.0 * w1 * w2, p2)), scale(w3, p1)),
     )

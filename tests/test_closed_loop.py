@@ -13,7 +13,7 @@ import pytest
 from aeromanip.controller import Command, DecoupledController, Gains, VehicleParams, VehicleState, fig2_reference
 from aeromanip.controller.params import ParameterError
 from aeromanip.controller.references import CircleRef, CompositeRef, Reference, SwingDirRef
-from aeromanip.vehicles.plant import project_to_constraints
+from aeromanip.vehicles.plant import projected_onto_constraints
 from aeromanip.vehicles.simulator import PlantParams, SimulatedVehicle, rest_state
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
@@ -69,7 +69,7 @@ def fig2() -> Run:
     ctl = DecoupledController(vehicle=veh)
     drift = {"len": 0.0, "vel": 0.0, "rot": 0.0, "count": 0}
 
-    def watched(s: list[float], quad_mass: float, load_mass: float, link_length: float) -> None:
+    def watched(s: tuple[float, ...], quad_mass: float, load_mass: float, link_length: float) -> tuple[float, ...]:
         a = np.array(s)
         d, rel = a[6:9] - a[0:3], a[9:12] - a[3:6]
         R = a[12:21].reshape(3, 3)
@@ -77,10 +77,10 @@ def fig2() -> Run:
         drift["vel"] = max(drift["vel"], abs(float(d @ rel)))
         drift["rot"] = max(drift["rot"], float(np.max(np.abs(R @ R.T - np.eye(3)))))
         drift["count"] += 1
-        project_to_constraints(s, quad_mass, load_mass, link_length)
+        return projected_onto_constraints(s, quad_mass, load_mass, link_length)
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(simulator, "project_to_constraints", watched)
+        mp.setattr(simulator, "projected_onto_constraints", watched)
         sim = SimulatedVehicle(PlantParams(veh, B_TRUE), rest_state((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), veh.link_length),
                                physics_step=GRID)
         drift.update({"len": 0.0, "vel": 0.0, "rot": 0.0, "count": 0})  # the constructor's projection is not drift

@@ -1,25 +1,39 @@
 """The original plant (1)-(5) of the paper on z = (p, v, P, V, R), spec §2, integrated with a
 fixed-step classical Runge-Kutta scheme.
 
-The state is a flat list of 21 floats: load position p (0-2), load velocity v (3-5), quadrotor
+The state is a flat tuple of 21 floats: load position p (0-2), load velocity v (3-5), quadrotor
 position P (6-8), quadrotor velocity V (9-11) and the attitude R row-major (12-20), world frame z
-up. ``R' = S(varpi) R``; the thrust direction is ``r = R e3``. Hot-path code: scalar floats only.
+up. ``R' = S(varpi) R``; the thrust direction is ``r = R e3``. Hot-path code: scalar floats and
+tuples only, so that the compiled fast path (``mission/fast_compile.py``) compiles these same
+functions: the simulator's step (:func:`plant_step`, :func:`locked_step`) is one definition for
+both paths.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from typing import Any
 
 from aeromanip.controller.types import VehicleState
 from aeromanip.controller.vec3 import Vec3, orthonormalized
 
 STATE_SIZE = 21
 
+State = tuple[float, ...]
+"""A plant state (21 floats) or a locked body's (15 floats), or a derivative of one."""
+
 
 def state_to_list(state: VehicleState) -> list[float]:
     a = state.attitude
     return [*state.load_pos, *state.load_vel, *state.quad_pos, *state.quad_vel, *a[0], *a[1], *a[2]]
+
+
+def state_to_tuple(state: VehicleState) -> State:
+    """The 21 floats of ``state`` (the order of :func:`state_to_list`)."""
+    p, v, P, V, a = state.load_pos, state.load_vel, state.quad_pos, state.quad_vel, state.attitude
+    return (p[0], p[1], p[2], v[0], v[1], v[2], P[0], P[1], P[2], V[0], V[1], V[2],
+            a[0][0], a[0][1], a[0][2], a[1][0], a[1][1], a[1][2], a[2][0], a[2][1], a[2][2])
 
 
 def list_to_state(s: Sequence[float]) -> VehicleState:
@@ -41,7 +55,7 @@ def plant_rhs(
     load_mass: float,
     gravity: float,
     external_force: Vec3 | None = None,
-) -> list[float]:
+) -> State:
     """z' = f_z(z, u_z) of spec §2 with the true thrust ``total_thrust = U + b`` [N].
 
     ``T/m = [(U + b) r^T n + (M/L)||V - v||^2]/(M + m)`` keeps the m -> 0 limit finite; the link
@@ -49,8 +63,9 @@ def plant_rhs(
     with ``load_mass == 0`` is undefined (infinite link acceleration) and raises.
     ``external_force`` [N] acts on the quadrotor (turbulence, wind); None for none.
     """
-    px, py, pz, vx, vy, vz, Px, Py, Pz, Vx, Vy, Vz = s[0:12]
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = s[12:21]
+    px, py, pz, vx, vy, vz = s[0], s[1], s[2], s[3], s[4], s[5]
+    Px, Py, Pz, Vx, Vy, Vz = s[6], s[7], s[8], s[9], s[10], s[11]
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = s[12], s[13], s[14], s[15], s[16], s[17], s[18], s[19], s[20]
     dx, dy, dz = Px - px, Py - py, Pz - pz
     length = math.sqrt(dx * dx + dy * dy + dz * dz)
     inv = 1.0 / length
@@ -76,26 +91,131 @@ def plant_rhs(
         fx, fy, fz = external_force
         aqx, aqy, aqz = aqx + fx / big, aqy + fy / big, aqz + fz / big
     wx, wy, wz = quad_rate
-    return [
+    return (
         vx, vy, vz, alx, aly, alz, Vx, Vy, Vz, aqx, aqy, aqz,
         wy * r20 - wz * r10, wy * r21 - wz * r11, wy * r22 - wz * r12,
         wz * r00 - wx * r20, wz * r01 - wx * r21, wz * r02 - wx * r22,
         wx * r10 - wy * r00, wx * r11 - wy * r01, wx * r12 - wy * r02,
-    ]
+    )
 
 
-Rhs = Callable[[float, list[float]], list[float]]
+Rhs = Callable[[float, list[float]], Sequence[float]]
 
 
-def rk4_step(f: Rhs, t: float, s: list[float], h: float) -> list[float]:
-    """One classical Runge-Kutta step of ``s' = f(t, s)``."""
+def rk4_step(f: Rhs, t: float, s: Sequence[float], h: float) -> list[float]:
+    """One classical Runge-Kutta step of ``s' = f(t, s)`` for a state of any length (a list)."""
+    return list(rk4_step_with(f, t, s, h, (), _stage_any, _rk4_sum_any))
+
+
+def rk4_step_with(f: Any, t: float, s: Any, h: float, args: Any, stage: Any, finish: Any) -> Any:
+    """One classical Runge-Kutta step of ``s' = f(t, s, *args)``, with the stage ``stage(h, k, s)
+    = s + h k`` and the update ``finish(s, k1, k2, k3, k4, h/6)`` for the state's container (the one
+    RK4 of the simulator; the compiled path passes compiled ``f``, ``stage`` and ``finish``)."""
     h2 = 0.5 * h
-    k1 = f(t, s)
-    k2 = f(t + h2, [a + h2 * b for a, b in zip(s, k1, strict=True)])
-    k3 = f(t + h2, [a + h2 * b for a, b in zip(s, k2, strict=True)])
-    k4 = f(t + h, [a + h * b for a, b in zip(s, k3, strict=True)])
-    h6 = h / 6.0
+    k1 = f(t, s, *args)
+    k2 = f(t + h2, stage(h2, k1, s), *args)
+    k3 = f(t + h2, stage(h2, k2, s), *args)
+    k4 = f(t + h, stage(h, k3, s), *args)
+    return finish(s, k1, k2, k3, k4, h / 6.0)
+
+
+def _stage_any(h: float, k: Sequence[float], s: Sequence[float]) -> list[float]:
+    return [a + h * b for a, b in zip(s, k, strict=True)]
+
+
+def _rk4_sum_any(s: Sequence[float], k1: Sequence[float], k2: Sequence[float], k3: Sequence[float],
+                 k4: Sequence[float], h6: float) -> list[float]:
     return [a + h6 * (b + 2.0 * (c + d) + e) for a, b, c, d, e in zip(s, k1, k2, k3, k4, strict=True)]
+
+
+def stage21(h: float, k: Sequence[float], s: Sequence[float]) -> State:
+    """``s + h k`` for 21 floats: an RK4 stage, written out (no loop) so that it compiles to registers."""
+    return (
+        s[0] + h * k[0], s[1] + h * k[1], s[2] + h * k[2], s[3] + h * k[3], s[4] + h * k[4],
+        s[5] + h * k[5], s[6] + h * k[6], s[7] + h * k[7], s[8] + h * k[8], s[9] + h * k[9],
+        s[10] + h * k[10], s[11] + h * k[11], s[12] + h * k[12], s[13] + h * k[13], s[14] + h * k[14],
+        s[15] + h * k[15], s[16] + h * k[16], s[17] + h * k[17], s[18] + h * k[18], s[19] + h * k[19],
+        s[20] + h * k[20],
+    )
+
+
+def rk4_sum21(
+    s: Sequence[float], k1: Sequence[float], k2: Sequence[float], k3: Sequence[float], k4: Sequence[float], h6: float
+) -> State:
+    """``s + h6 (k1 + 2 (k2 + k3) + k4)`` for 21 floats: the RK4 update, written out."""
+    return (
+        s[0] + h6 * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]),
+        s[1] + h6 * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1]),
+        s[2] + h6 * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2]),
+        s[3] + h6 * (k1[3] + 2.0 * (k2[3] + k3[3]) + k4[3]),
+        s[4] + h6 * (k1[4] + 2.0 * (k2[4] + k3[4]) + k4[4]),
+        s[5] + h6 * (k1[5] + 2.0 * (k2[5] + k3[5]) + k4[5]),
+        s[6] + h6 * (k1[6] + 2.0 * (k2[6] + k3[6]) + k4[6]),
+        s[7] + h6 * (k1[7] + 2.0 * (k2[7] + k3[7]) + k4[7]),
+        s[8] + h6 * (k1[8] + 2.0 * (k2[8] + k3[8]) + k4[8]),
+        s[9] + h6 * (k1[9] + 2.0 * (k2[9] + k3[9]) + k4[9]),
+        s[10] + h6 * (k1[10] + 2.0 * (k2[10] + k3[10]) + k4[10]),
+        s[11] + h6 * (k1[11] + 2.0 * (k2[11] + k3[11]) + k4[11]),
+        s[12] + h6 * (k1[12] + 2.0 * (k2[12] + k3[12]) + k4[12]),
+        s[13] + h6 * (k1[13] + 2.0 * (k2[13] + k3[13]) + k4[13]),
+        s[14] + h6 * (k1[14] + 2.0 * (k2[14] + k3[14]) + k4[14]),
+        s[15] + h6 * (k1[15] + 2.0 * (k2[15] + k3[15]) + k4[15]),
+        s[16] + h6 * (k1[16] + 2.0 * (k2[16] + k3[16]) + k4[16]),
+        s[17] + h6 * (k1[17] + 2.0 * (k2[17] + k3[17]) + k4[17]),
+        s[18] + h6 * (k1[18] + 2.0 * (k2[18] + k3[18]) + k4[18]),
+        s[19] + h6 * (k1[19] + 2.0 * (k2[19] + k3[19]) + k4[19]),
+        s[20] + h6 * (k1[20] + 2.0 * (k2[20] + k3[20]) + k4[20]),
+    )
+
+
+def stage15(h: float, k: Sequence[float], s: Sequence[float]) -> State:
+    """``s + h k`` for 15 floats: an RK4 stage, written out (no loop) so that it compiles to registers."""
+    return (
+        s[0] + h * k[0], s[1] + h * k[1], s[2] + h * k[2], s[3] + h * k[3], s[4] + h * k[4],
+        s[5] + h * k[5], s[6] + h * k[6], s[7] + h * k[7], s[8] + h * k[8], s[9] + h * k[9],
+        s[10] + h * k[10], s[11] + h * k[11], s[12] + h * k[12], s[13] + h * k[13], s[14] + h * k[14],
+    )
+
+
+def rk4_sum15(
+    s: Sequence[float], k1: Sequence[float], k2: Sequence[float], k3: Sequence[float], k4: Sequence[float], h6: float
+) -> State:
+    """``s + h6 (k1 + 2 (k2 + k3) + k4)`` for 15 floats: the RK4 update, written out."""
+    return (
+        s[0] + h6 * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]),
+        s[1] + h6 * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1]),
+        s[2] + h6 * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2]),
+        s[3] + h6 * (k1[3] + 2.0 * (k2[3] + k3[3]) + k4[3]),
+        s[4] + h6 * (k1[4] + 2.0 * (k2[4] + k3[4]) + k4[4]),
+        s[5] + h6 * (k1[5] + 2.0 * (k2[5] + k3[5]) + k4[5]),
+        s[6] + h6 * (k1[6] + 2.0 * (k2[6] + k3[6]) + k4[6]),
+        s[7] + h6 * (k1[7] + 2.0 * (k2[7] + k3[7]) + k4[7]),
+        s[8] + h6 * (k1[8] + 2.0 * (k2[8] + k3[8]) + k4[8]),
+        s[9] + h6 * (k1[9] + 2.0 * (k2[9] + k3[9]) + k4[9]),
+        s[10] + h6 * (k1[10] + 2.0 * (k2[10] + k3[10]) + k4[10]),
+        s[11] + h6 * (k1[11] + 2.0 * (k2[11] + k3[11]) + k4[11]),
+        s[12] + h6 * (k1[12] + 2.0 * (k2[12] + k3[12]) + k4[12]),
+        s[13] + h6 * (k1[13] + 2.0 * (k2[13] + k3[13]) + k4[13]),
+        s[14] + h6 * (k1[14] + 2.0 * (k2[14] + k3[14]) + k4[14]),
+    )
+
+
+def plant_field(
+    _t: float, s: Sequence[float], total_thrust: float, quad_rate: Vec3, link_torque: Vec3, quad_mass: float,
+    load_mass: float, gravity: float, external_force: Vec3 | None,
+) -> State:
+    """:func:`plant_rhs` as a vector field of time (for :func:`rk4_step_with`)."""
+    return plant_rhs(s, total_thrust, quad_rate, link_torque, quad_mass, load_mass, gravity, external_force)
+
+
+def plant_step(
+    s: State, h: float, total_thrust: float, quad_rate: Vec3, link_torque: Vec3, quad_mass: float, load_mass: float,
+    gravity: float, external_force: Vec3 | None,
+) -> State:
+    """One RK4 step of ``h`` [s] of the plant (actuated joint) holding its inputs."""
+    return rk4_step_with(plant_field, 0.0, s, h,
+                         (total_thrust, quad_rate, link_torque, quad_mass, load_mass, gravity, external_force),
+                         stage21, rk4_sum21)
 
 
 def constraint_drift(s: Sequence[float], link_length: float) -> tuple[float, float]:
@@ -107,29 +227,32 @@ def constraint_drift(s: Sequence[float], link_length: float) -> tuple[float, flo
 
 
 def project_to_constraints(s: list[float], quad_mass: float, load_mass: float, link_length: float) -> None:
-    """Re-project ``s`` in place onto Ω_z keeping the centre of mass and its velocity, and
-    re-orthonormalise R (keeping r = R e3's direction)."""
+    """Re-project ``s`` in place onto Ω_z (:func:`projected_onto_constraints`)."""
+    s[:] = projected_onto_constraints(s, quad_mass, load_mass, link_length)
+
+
+def projected_onto_constraints(s: Sequence[float], quad_mass: float, load_mass: float, link_length: float) -> State:
+    """``s`` re-projected onto Ω_z keeping the centre of mass and its velocity, with R
+    re-orthonormalised (keeping r = R e3's direction)."""
     tot = quad_mass + load_mass
     fq, fl = quad_mass / tot, load_mass / tot
-    p = s[0:3]
-    v = s[3:6]
-    P = s[6:9]
-    V = s[9:12]
-    cm = [fq * P[i] + fl * p[i] for i in range(3)]
-    vcm = [fq * V[i] + fl * v[i] for i in range(3)]
-    d = [P[i] - p[i] for i in range(3)]
+    cm = (fq * s[6] + fl * s[0], fq * s[7] + fl * s[1], fq * s[8] + fl * s[2])
+    vcm = (fq * s[9] + fl * s[3], fq * s[10] + fl * s[4], fq * s[11] + fl * s[5])
+    d = (s[6] - s[0], s[7] - s[1], s[8] - s[2])
     dn = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-    n = [d[i] / dn for i in range(3)]
-    rel = [V[i] - v[i] for i in range(3)]
+    n = (d[0] / dn, d[1] / dn, d[2] / dn)
+    rel = (s[9] - s[3], s[10] - s[4], s[11] - s[5])
     rn = rel[0] * n[0] + rel[1] * n[1] + rel[2] * n[2]
-    rel = [rel[i] - rn * n[i] for i in range(3)]
-    for i in range(3):
-        s[i] = cm[i] - fq * link_length * n[i]
-        s[6 + i] = cm[i] + fl * link_length * n[i]
-        s[3 + i] = vcm[i] - fq * rel[i]
-        s[9 + i] = vcm[i] + fl * rel[i]
+    rel = (rel[0] - rn * n[0], rel[1] - rn * n[1], rel[2] - rn * n[2])
+    a, b = fq * link_length, fl * link_length
     rot = orthonormalized(((s[12], s[13], s[14]), (s[15], s[16], s[17]), (s[18], s[19], s[20])))
-    s[12:21] = [*rot[0], *rot[1], *rot[2]]
+    return (
+        cm[0] - a * n[0], cm[1] - a * n[1], cm[2] - a * n[2],
+        vcm[0] - fq * rel[0], vcm[1] - fq * rel[1], vcm[2] - fq * rel[2],
+        cm[0] + b * n[0], cm[1] + b * n[1], cm[2] + b * n[2],
+        vcm[0] + fl * rel[0], vcm[1] + fl * rel[1], vcm[2] + fl * rel[2],
+        rot[0][0], rot[0][1], rot[0][2], rot[1][0], rot[1][1], rot[1][2], rot[2][0], rot[2][1], rot[2][2],
+    )
 
 
 def locked_rhs(
@@ -139,13 +262,13 @@ def locked_rhs(
     total_mass: float,
     gravity: float,
     external_force: Vec3 | None = None,
-) -> list[float]:
+) -> State:
     """Locked joint: quadrotor, link and load as one rigid body on (p_cm, v_cm, R) (15 floats).
 
     The centre of mass obeys ``v_cm' = ((U + b) r + F)/(M + m) - g e3``; ``R' = S(varpi) R``.
     The quadrotor sits ``L m/(M+m)`` above the centre of mass along r, the load ``L M/(M+m)``
     below it."""
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = s[6:15]
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = s[6], s[7], s[8], s[9], s[10], s[11], s[12], s[13], s[14]
     a = total_thrust / total_mass
     ax, ay, az = a * r02, a * r12, a * r22 - gravity
     if external_force is not None:
@@ -153,28 +276,47 @@ def locked_rhs(
         ay += external_force[1] / total_mass
         az += external_force[2] / total_mass
     wx, wy, wz = quad_rate
-    return [
+    return (
         s[3], s[4], s[5], ax, ay, az,
         wy * r20 - wz * r10, wy * r21 - wz * r11, wy * r22 - wz * r12,
         wz * r00 - wx * r20, wz * r01 - wx * r21, wz * r02 - wx * r22,
         wx * r10 - wy * r00, wx * r11 - wy * r01, wx * r12 - wy * r02,
-    ]
+    )
 
 
-def full_to_locked(s: Sequence[float], quad_mass: float, load_mass: float) -> list[float]:
+def locked_field(
+    _t: float, s: Sequence[float], total_thrust: float, quad_rate: Vec3, total_mass: float, gravity: float,
+    external_force: Vec3 | None,
+) -> State:
+    """:func:`locked_rhs` as a vector field of time (for :func:`rk4_step_with`)."""
+    return locked_rhs(s, total_thrust, quad_rate, total_mass, gravity, external_force)
+
+
+def locked_step(
+    s: Sequence[float], h: float, total_thrust: float, quad_rate: Vec3, quad_mass: float, load_mass: float,
+    link_length: float, gravity: float, external_force: Vec3 | None,
+) -> State:
+    """One RK4 step of ``h`` [s] of the locked body from the 21-float plant state ``s`` holding
+    its inputs, returned as the 21-float plant state (turning at ``quad_rate``)."""
+    body = rk4_step_with(locked_field, 0.0, full_to_locked(s, quad_mass, load_mass), h,
+                         (total_thrust, quad_rate, quad_mass + load_mass, gravity, external_force), stage15, rk4_sum15)
+    return locked_to_full(body, quad_rate, quad_mass, load_mass, link_length)
+
+
+def full_to_locked(s: Sequence[float], quad_mass: float, load_mass: float) -> State:
     """(p_cm, v_cm, R) of a 21-float state."""
     tot = quad_mass + load_mass
     fq, fl = quad_mass / tot, load_mass / tot
-    return [
-        *(fq * s[6 + i] + fl * s[i] for i in range(3)),
-        *(fq * s[9 + i] + fl * s[3 + i] for i in range(3)),
-        *s[12:21],
-    ]
+    return (
+        fq * s[6] + fl * s[0], fq * s[7] + fl * s[1], fq * s[8] + fl * s[2],
+        fq * s[9] + fl * s[3], fq * s[10] + fl * s[4], fq * s[11] + fl * s[5],
+        s[12], s[13], s[14], s[15], s[16], s[17], s[18], s[19], s[20],
+    )
 
 
 def locked_to_full(
     s: Sequence[float], quad_rate: Vec3, quad_mass: float, load_mass: float, link_length: float
-) -> list[float]:
+) -> State:
     """The 21-float state of a rigid body (p_cm, v_cm, R) turning at ``quad_rate``: the link along
     r = R e3, the load below the quadrotor."""
     tot = quad_mass + load_mass
@@ -183,10 +325,10 @@ def locked_to_full(
     r = (rot[0][2], rot[1][2], rot[2][2])
     w = quad_rate
     rd = (w[1] * r[2] - w[2] * r[1], w[2] * r[0] - w[0] * r[2], w[0] * r[1] - w[1] * r[0])
-    return [
-        *(s[i] - cl * r[i] for i in range(3)),
-        *(s[3 + i] - cl * rd[i] for i in range(3)),
-        *(s[i] + cq * r[i] for i in range(3)),
-        *(s[3 + i] + cq * rd[i] for i in range(3)),
-        *rot[0], *rot[1], *rot[2],
-    ]
+    return (
+        s[0] - cl * r[0], s[1] - cl * r[1], s[2] - cl * r[2],
+        s[3] - cl * rd[0], s[4] - cl * rd[1], s[5] - cl * rd[2],
+        s[0] + cq * r[0], s[1] + cq * r[1], s[2] + cq * r[2],
+        s[3] + cq * rd[0], s[4] + cq * rd[1], s[5] + cq * rd[2],
+        rot[0][0], rot[0][1], rot[0][2], rot[1][0], rot[1][1], rot[1][2], rot[2][0], rot[2][1], rot[2][2],
+    )

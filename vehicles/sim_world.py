@@ -5,6 +5,7 @@ and the gripper."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from aeromanip.controller.vec3 import Vec3
@@ -44,12 +45,18 @@ class SimWorld:
     ground_z: float = 0.0
 
 
-def highest_surface(pads: tuple[Vec3, ...], pad_radius: float, x: float, y: float, ground_z: float = 0.0) -> float:
+def highest_surface(
+    pads: Sequence[Sequence[float]], pad_radius: float, x: float, y: float, ground_z: float = 0.0
+) -> float:
     """Height [m] of the highest surface under (x, y): a pad (centre and height) within
-    ``pad_radius`` [m], else the ground (z = ``ground_z``)."""
+    ``pad_radius`` [m], else the ground (z = ``ground_z``). ``pads``: a tuple of points, or an
+    (n, 3) array in the compiled path."""
     z = ground_z
-    for px, py, pz in pads:
-        if (x - px) ** 2 + (y - py) ** 2 <= pad_radius**2 and pz > z:
+    r2 = pad_radius * pad_radius
+    for k in range(len(pads)):
+        px, py, pz = pads[k][0], pads[k][1], pads[k][2]
+        dx, dy = x - px, y - py
+        if dx * dx + dy * dy <= r2 and pz > z:
             z = pz
     return z
 

@@ -39,15 +39,15 @@ from aeromanip.vehicles.airframe import RigidAirframe
 from aeromanip.vehicles.dynamics import IDEAL, VehicleDynamics
 from aeromanip.vehicles.limits import CommandLimits, saturate
 from aeromanip.vehicles.plant import (
+    State,
     constraint_drift,
-    full_to_locked,
     list_to_state,
-    locked_rhs,
-    locked_to_full,
+    locked_step,
     plant_rhs,
-    project_to_constraints,
+    plant_step,
+    projected_onto_constraints,
     rk4_step,
-    state_to_list,
+    state_to_tuple,
 )
 from aeromanip.vehicles.rate_controller import RateController
 from aeromanip.vehicles.sim_world import (
@@ -90,6 +90,48 @@ _MAX_RELATIVE_DRIFT = 1e-3
 # ~1e-16 per step, so projecting every step would cost a quarter of the Fig. 2 run's wall time.
 _PROJECT_ABOVE = 1e-13
 _PROJECT_EVERY = 50
+
+
+def state_is_finite(s: State) -> bool:
+    """Whether every float of the plant state is finite."""
+    for x in s:
+        if not math.isfinite(x):
+            return False
+    return True
+
+
+def drift_breaks_down(drift: float, link_length: float) -> bool:
+    """Whether a step's drift from the link length [m] is a breakdown of the integration."""
+    return drift > _MAX_RELATIVE_DRIFT * link_length
+
+
+def needs_projection(drift: float, velocity_drift: float, steps: int) -> bool:
+    """Whether the state is re-projected onto the constraint set after physics step ``steps``."""
+    return drift > _PROJECT_ABOVE or velocity_drift > _PROJECT_ABOVE or steps % _PROJECT_EVERY == 0
+
+
+def lifts_off(total_thrust: float, thrust_dir_z: float, total_mass: float, gravity: float) -> bool:
+    """Whether a vehicle resting on a surface lifts off: the thrust's vertical part (true thrust
+    ``total_thrust`` [N]) exceeds the weight."""
+    return total_thrust * thrust_dir_z > total_mass * gravity
+
+
+def landing_accepted(s: State, has_stand: bool, stand: Vec3, surface_z: float) -> bool:
+    """Whether a landing is accepted: slow, and the quadrotor on the launch stand (``stand``, when
+    ``has_stand``) or the link tip just above the surface under it (height ``surface_z`` [m])."""
+    speed = math.sqrt(s[9] * s[9] + s[10] * s[10] + s[11] * s[11])
+    if speed > LANDING_SPEED:
+        return False
+    dx, dy = s[6] - stand[0], s[7] - stand[1]
+    on_stand = has_stand and dx * dx + dy * dy <= STAND_RADIUS * STAND_RADIUS and abs(s[8] - stand[2]) <= LANDING_HEIGHT
+    tip_down = s[2] - surface_z <= LANDING_HEIGHT
+    return on_stand or tip_down
+
+
+def landed_state(s: State) -> State:
+    """``s`` with both velocities zero (the vehicle has landed)."""
+    return (s[0], s[1], s[2], 0.0, 0.0, 0.0, s[6], s[7], s[8], 0.0, 0.0, 0.0,
+            s[12], s[13], s[14], s[15], s[16], s[17], s[18], s[19], s[20])
 
 
 def steps_in(duration: float, step: float, what: str) -> int:
@@ -148,14 +190,14 @@ class SimulatedVehicle:
             raise ParameterError("joint", f"expected one of {', '.join(JOINTS)}, got {joint!r}")
         self.joint = joint
         self._plant = plant
-        self._s = state_to_list(initial)
+        self._s: State = state_to_tuple(initial)
         length = plant.vehicle.link_length
         d0, _ = constraint_drift(self._s, length)
         if d0 > 1e-6 * length:
             raise ParameterError(
                 "initial", f"load and quadrotor are {d0:.3g} m off the link length {length} m"
             )
-        project_to_constraints(self._s, plant.vehicle.quad_mass, plant.vehicle.load_mass, length)
+        self._s = projected_onto_constraints(self._s, plant.vehicle.quad_mass, plant.vehicle.load_mass, length)
         self._t0 = float(start_time)
         self._steps = 0
         self._t = self._t0
@@ -295,20 +337,11 @@ class SimulatedVehicle:
         if self.resting:
             return True
         s = self._s
-        speed = math.sqrt(s[9] ** 2 + s[10] ** 2 + s[11] ** 2)
-        if speed > LANDING_SPEED:
-            return False
         stand = self.world.stand
-        on_stand = (
-            stand is not None
-            and (s[6] - stand[0]) ** 2 + (s[7] - stand[1]) ** 2 <= STAND_RADIUS**2
-            and abs(s[8] - stand[2]) <= LANDING_HEIGHT
-        )
-        tip_down = s[2] - surface_height(self.world, s[0], s[1]) <= LANDING_HEIGHT
-        if not (on_stand or tip_down):
+        if not landing_accepted(s, stand is not None, stand if stand is not None else ZERO,
+                                surface_height(self.world, s[0], s[1])):
             return False
-        for i in (3, 4, 5, 9, 10, 11):
-            s[i] = 0.0
+        self._s = landed_state(s)
         self.resting = True
         if self._airframe is not None and self._rate_ctrl is not None:
             self._airframe.land()
@@ -362,17 +395,17 @@ class SimulatedVehicle:
 
     def _finish_step(self) -> None:
         veh = self._plant.vehicle
-        if not all(math.isfinite(x) for x in self._s):
+        if not state_is_finite(self._s):
             raise SimulationDivergedError(self._t, "the state is no longer finite")
         d, dv = constraint_drift(self._s, veh.link_length)
-        if d > _MAX_RELATIVE_DRIFT * veh.link_length:
+        if drift_breaks_down(d, veh.link_length):
             raise SimulationDivergedError(self._t, f"link length off by {d:.3g} m in one step")
         if d > self.max_constraint_drift:
             self.max_constraint_drift = d
         if dv > self.max_velocity_constraint_drift:
             self.max_velocity_constraint_drift = dv
-        if d > _PROJECT_ABOVE or dv > _PROJECT_ABOVE or self._steps % _PROJECT_EVERY == 0:
-            project_to_constraints(self._s, veh.quad_mass, veh.load_mass, veh.link_length)
+        if needs_projection(d, dv, self._steps):
+            self._s = projected_onto_constraints(self._s, veh.quad_mass, veh.load_mass, veh.link_length)
 
     def _rk4(self, f: Callable[[float, list[float]], list[float]], t: float, s: list[float], h: float) -> list[float]:
         try:
@@ -393,8 +426,7 @@ class SimulatedVehicle:
 
     def _lifts_off(self, total_thrust: float) -> bool:
         veh = self._plant.vehicle
-        r_z = self._s[20]
-        return total_thrust * r_z > veh.total_mass * veh.gravity
+        return lifts_off(total_thrust, self._s[20], veh.total_mass, veh.gravity)
 
     def advance(self, duration: float) -> None:
         """Integrate the plant for ``duration`` [s] (a whole number of physics steps) holding the
@@ -420,19 +452,14 @@ class SimulatedVehicle:
                     continue
                 self.resting = False
             force = self._force(t, list_to_state(self._s)) if self._force is not None else None
-            if locked:
-
-                def fl(_t: float, s: list[float], force: Vec3 | None = force) -> list[float]:
-                    return locked_rhs(s, total, rate, big + small, g, force)
-
-                body = self._rk4(fl, t, full_to_locked(self._s, big, small), h)
-                self._s = locked_to_full(body, rate, big, small, L)
-            else:
-
-                def f(_t: float, s: list[float], force: Vec3 | None = force) -> list[float]:
-                    return plant_rhs(s, total, rate, torque, big, small, g, force)
-
-                self._s = self._rk4(f, t, self._s, h)
+            try:
+                if locked:
+                    self._s = locked_step(self._s, h, total, rate, big, small, L, g, force)
+                else:
+                    self._s = plant_step(self._s, h, total, rate, torque, big, small, g, force)
+            except (ZeroDivisionError, OverflowError):
+                self._t = t
+                raise SimulationDivergedError(t, "the link collapsed (zero length) or a value overflowed") from None
             self._tick()
             self._finish_step()
             self._record()
@@ -479,7 +506,7 @@ class SimulatedVehicle:
             countdown -= 1
             self._rate_countdown = countdown
             force = self._force(t, list_to_state(s)) if self._force is not None else None
-            self._s = unpack(rk4(step_field(s, commands, b, torque, force), t, pack(s), h))
+            self._s = tuple(unpack(rk4(step_field(list(s), commands, b, torque, force), t, pack(list(s)), h)))
             self._tick()
             self._finish_step()
             self._record()
@@ -505,14 +532,12 @@ class SimulatedVehicle:
             cmd, aux_rate = feedback(t, st, s[21])
             self._cmd = cmd
             force = force_fn(t, st) if force_fn is not None else None
-            out = plant_rhs(s, cmd.thrust + b, cmd.quad_rate, cmd.link_torque, big, small, g, force)
-            out.append(aux_rate)
-            return out
+            return [*plant_rhs(s, cmd.thrust + b, cmd.quad_rate, cmd.link_torque, big, small, g, force), aux_rate]
 
         for k in range(n):
             ext = self._rk4(f, start + k * h, [*self._s, aux], h)
             aux = ext[21]
-            self._s = ext[:21]
+            self._s = tuple(ext[:21])
             self._tick()
             self._finish_step()
         return aux

@@ -33,7 +33,7 @@ class GroundTurbulence:
         self._rng = np.random.default_rng(seed)
         self._noise: list[float] = []
         self._i = 0
-        self._x = [0.0, 0.0, 0.0]
+        self._x: Vec3 = (0.0, 0.0, 0.0)
         self._world = world if world is not None else SimWorld()
 
     def _normal(self) -> float:
@@ -45,11 +45,19 @@ class GroundTurbulence:
         return v
 
     def __call__(self, t: float, state: VehicleState) -> Vec3:
-        a, d = self._decay, self._drive
-        x = self._x
-        for i in range(3):
-            x[i] = a * x[i] + d * self._normal()
+        self._x = gust_step(self._x, self._normal(), self._normal(), self._normal(), self._decay, self._drive)
         P = state.quad_pos
-        h = P[2] - surface_height(self._world, P[0], P[1])
-        scale = self.force_std * max(0.0, 1.0 - h / self.height)
-        return (scale * x[0], scale * x[1], scale * x[2])
+        return gust_force(self._x, self.force_std, self.height, P[2] - surface_height(self._world, P[0], P[1]))
+
+
+def gust_step(x: Vec3, n0: float, n1: float, n2: float, decay: float, drive: float) -> Vec3:
+    """One physics step of the three unit-variance Gauss-Markov processes, driven by the normals
+    (n0, n1, n2)."""
+    return (decay * x[0] + drive * n0, decay * x[1] + drive * n1, decay * x[2] + drive * n2)
+
+
+def gust_force(x: Vec3, force_std: float, height: float, quad_height: float) -> Vec3:
+    """The gust force [N] of the processes ``x`` on a quadrotor ``quad_height`` [m] above the
+    surface under it: ``force_std (1 - h/height) x``, 0 above ``height``."""
+    scale = force_std * max(0.0, 1.0 - quad_height / height)
+    return (scale * x[0], scale * x[1], scale * x[2])
