@@ -31,6 +31,7 @@ class EventKind(enum.Enum):
     ABORT = "abort"
     LANDED = "landed"
     FAILSAFE = "failsafe"
+    NOTICE = "notice"
 
 
 class Payload:
@@ -190,10 +191,21 @@ class FailsafeFired(Payload):
                 **dict(self.details)}
 
 
+@dataclass(frozen=True)
+class Notice(Payload):
+    """A line of a MAVLink flight's progress outside the state machine: the connection, the
+    parameters set, the pre-flight findings, arming, the loop's figures. ``level`` is ``info``,
+    ``warning`` or ``error`` (an error is what the flight did after an interrupt or in the air)."""
+
+    kind: ClassVar[EventKind] = EventKind.NOTICE
+    level: str
+    message: str
+
+
 PAYLOADS: dict[EventKind, type[Payload]] = {
     p.kind: p
     for p in (PhaseStarted, GatePaused, GateResumed, GraspAttempted, GraspFinished, GraspChecked, Released,
-              MassSwitched, Aborted, Landed, FailsafeFired)
+              MassSwitched, Aborted, Landed, FailsafeFired, Notice)
 }
 
 

@@ -8,27 +8,26 @@ The pieces:
   Vehicle protocol, non-blocking actions the loop starts and polls); the loop's stop check is
   :class:`vehicles.mavlink.failsafe.FailsafeMonitor`, whose trip this module turns into a
   :class:`mission.events.FailsafeFired` event.
-- :func:`run_over_mavlink`: the whole sequence, called by ``mission/app``.
+- :class:`MavlinkRun`: how to fly (backend, link, rate, whether to configure and arm), typed;
+  :func:`fly_mission`: the whole sequence, reporting through an event sink (the mission's events
+  and :class:`mission.events.Notice` lines); ``mission/app`` calls it from the ``run`` options.
 """
 
 from __future__ import annotations
 
-import argparse
 import signal
-import sys
 from collections.abc import Callable
-from dataclasses import replace
-from pathlib import Path
-from typing import Any
+from dataclasses import dataclass, replace
+from typing import Any, Literal, Protocol
 
 from aeromanip.controller.types import Command, VehicleState
 from aeromanip.controller.vec3 import ZERO
 from aeromanip.mission.errors import UserError
-from aeromanip.mission.events import EventSink, FailsafeFired, MissionEvent
-from aeromanip.mission.loop import LoopHooks
-from aeromanip.mission.mavlink_cli import mavlink_config_from_args
+from aeromanip.mission.events import EventSink, FailsafeFired, MissionEvent, Notice
+from aeromanip.mission.loop import LoopHooks, TickRecorder
 from aeromanip.mission.mission_model import Mission
 from aeromanip.mission.runner import run_mission
+from aeromanip.vehicles.mavlink.autopilot import AutopilotName
 from aeromanip.vehicles.mavlink.backend import MavlinkBackend, MavlinkConfig, SafeAction, VehicleError
 from aeromanip.vehicles.mavlink.failsafe import FailsafeLimits, FailsafeMonitor, FailsafeTrip
 from aeromanip.vehicles.mavlink.link import LinkError, link_load, parse_url
@@ -52,6 +51,43 @@ GRASP_LIFT_SPEED_M_S = 0.05
 
 
 RunError = UserError  # a refusal before or during the connection: one line, exit code 2
+BackendName = Literal["mavlink", "mavsdk"]
+
+
+@dataclass(frozen=True)
+class MavlinkRun:
+    """How to fly a mission over MAVLink.
+
+    backend: ``mavlink`` (pymavlink) or ``mavsdk``; url: the MAVLink URL
+    (``vehicles.mavlink.link.parse_url``); rate_hz: control rate [Hz]; autopilot: the expected
+    autopilot (None: from the heartbeat); signing_key: 32-byte MAVLink 2 key (pymavlink only);
+    arm: arm and fly (without it only the pre-flight checks run); configure: set the parameters
+    the pre-flight checks ask for. Invalid values raise ValueError (LinkError for the URL).
+    """
+
+    backend: BackendName
+    url: str
+    rate_hz: float = 50.0
+    autopilot: AutopilotName | None = None
+    signing_key: bytes | None = None
+    arm: bool = False
+    configure: bool = False
+
+    def __post_init__(self) -> None:
+        if self.backend not in ("mavlink", "mavsdk"):
+            raise ValueError(f"backend: expected mavlink or mavsdk, got {self.backend!r}")
+        parse_url(self.url)
+        if not self.rate_hz > 0.0:
+            raise ValueError(f"rate: expected a positive number of Hz, got {self.rate_hz!r}")
+
+
+class FlightLog(TickRecorder, Protocol):
+    """The run's log as the flight writes it: every mission event, then the summary on close
+    (None: the run did not finish)."""
+
+    def on_event(self, event: MissionEvent) -> None: ...
+
+    def close(self, summary: dict[str, Any] | None) -> None: ...
 
 
 # -- limits from the mission ----------------------------------------------------------------------
@@ -65,12 +101,12 @@ def preflight_limits(mission: Mission) -> PreflightLimits:
                            max_hover_fraction=mission.safety.max_hover_fraction)
 
 
-def refusal(mission: Mission, backend: str, signing_key: str | None) -> str | None:
+def refusal(mission: Mission, backend: str, signed: bool) -> str | None:
     """Why this mission cannot fly over this backend (one line), or None."""
     if not mission.vehicle.locked:
         return (f"{mission.source}: vehicle.joint is {mission.vehicle.joint}: over MAVLink the joint must be locked "
                 "(no standard MAVLink message carries a joint torque at the control rate)")
-    if backend == "mavsdk" and signing_key is not None:
+    if backend == "mavsdk" and signed:
         return SIGNING_REFUSED
     return None
 
@@ -107,48 +143,60 @@ def _link_warning(url: str, rate_hz: float, signed: bool) -> str | None:
             "lower --rate")
 
 
-def run_over_mavlink(args: argparse.Namespace, mission: Mission, path: Path, open_log: Callable[..., Any],
-                     printer: EventSink) -> tuple[int, dict[str, Any] | None]:
-    """Fly ``mission`` over ``args.backend``; returns (exit code, summary or None). Refusals raise
-    :class:`RunError` with one line. ``open_log(backend_settings)`` opens the run's log (or None)."""
-    why = refusal(mission, args.backend, args.signing_key)
+def fly_mission(mission: Mission, run: MavlinkRun, events: EventSink,
+                open_log: Callable[[dict[str, Any]], FlightLog | None]) -> tuple[int, dict[str, Any] | None]:
+    """Fly ``mission`` as ``run`` says; returns (exit code, summary or None when nothing flew).
+
+    Refusals raise :class:`RunError` with one line. ``events`` receives the mission's events and
+    the flight's :class:`Notice` lines; ``open_log(backend_settings)`` opens the run's log (a
+        :class:`FlightLog`, or None for no log) once the vehicle is ready to arm.
+    """
+
+    def notice(message: str, level: str = "info") -> None:
+        events(MissionEvent(0.0, None, None, Notice(level, message)))
+
+    why = refusal(mission, run.backend, run.signing_key is not None)
     if why is not None:
         raise RunError(why)
-    rate = float(args.rate)
+    rate = run.rate_hz
     veh = mission.vehicle
-    cfg = mavlink_config_from_args(args, veh.quad_mass + veh.gripper_mass, veh.link_length)
-    cfg = replace(cfg, gravity=veh.gravity, max_state_age_s=MAX_STATE_AGE_S)
+    try:
+        cfg = MavlinkConfig(url=run.url, mass_cal_kg=veh.quad_mass + veh.gripper_mass, link_length_m=veh.link_length,
+                            autopilot=run.autopilot, rate_hz=rate, signing_key=run.signing_key, gravity=veh.gravity,
+                            max_state_age_s=MAX_STATE_AGE_S)  # fmt: skip
+    except ValueError as exc:
+        raise RunError(str(exc)) from None
     warning = _link_warning(cfg.url, rate, cfg.signing_key is not None)
     if warning:
-        print(warning, flush=True)
+        notice(warning, "warning")
     stall_s = max(LOOP_STALL_MIN_S, LOOP_STALL_PERIODS / rate)
     try:
-        backend = _connect(args.backend, cfg, stall_s)  # MAVSDK watchdog: host seconds
+        backend = _connect(run.backend, cfg, stall_s)  # MAVSDK watchdog: host seconds
     except (LinkError, VehicleError) as exc:
         raise RunError(str(exc)) from None
     log = None
     try:
         cal = backend.calibration
-        print(f"connected: {backend.autopilot} on {cfg.url} ({args.backend}), mode {backend.mode}, hover thrust "
-              f"{cal.hover_norm:.3f} ({backend.profile.hover_param}) = {cal.mass_cal_kg:.3f} kg, full thrust "
-              f"{cal.max_thrust_n:.1f} N", flush=True)  # fmt: skip
+        notice(f"connected: {backend.autopilot} on {cfg.url} ({run.backend}), mode {backend.mode}, hover thrust "
+               f"{cal.hover_norm:.3f} ({backend.profile.hover_param}) = {cal.mass_cal_kg:.3f} kg, full thrust "
+               f"{cal.max_thrust_n:.1f} N")  # fmt: skip
         if cal.max_thrust_n < veh.thrust_max:
-            print(f"warning: the calibration gives {cal.max_thrust_n:.1f} N at full throttle, below vehicle.thrust_max "
-                  f"{veh.thrust_max:g} N: larger commands are clamped", flush=True)  # fmt: skip
+            notice(f"warning: the calibration gives {cal.max_thrust_n:.1f} N at full throttle, below "
+                   f"vehicle.thrust_max {veh.thrust_max:g} N: larger commands are clamped", "warning")  # fmt: skip
         limits = preflight_limits(mission)
-        if args.configure:
+        if run.configure:
             for line in backend.configure(limits):
-                print(f"configured: {line}", flush=True)
+                notice(f"configured: {line}")
         report = backend.preflight(limits, PREFLIGHT_WAIT_S)
         for w in report.warnings:
-            print(f"pre-flight warning: {w.message}", flush=True)
+            notice(f"pre-flight warning: {w.message}", "warning")
         for e in report.errors:
-            print(f"pre-flight: {e.message}", flush=True)
+            notice(f"pre-flight: {e.message}", "warning")
         if not report.ok:
             fix = " (--configure sets the parameters)" if report.fixes else ""
             raise RunError(f"arming refused: {report.summary()}{fix}")
-        if not args.arm:
-            print("pre-flight checks passed; not arming without --arm (nothing was flown)", flush=True)
+        if not run.arm:
+            notice("pre-flight checks passed; not arming without --arm (nothing was flown)")
             return 0, None
         mission = replace(mission, control=replace(mission.control, rate_hz=rate, torque_rate_hz=None))
         vehicle = MissionVehicle(backend)
@@ -160,7 +208,7 @@ def run_over_mavlink(args: argparse.Namespace, mission: Mission, path: Path, ope
         log = open_log(settings)
 
         def on_event(event: MissionEvent) -> None:
-            printer(event)
+            events(event)
             if log is not None:
                 log.on_event(event)
 
@@ -181,19 +229,19 @@ def run_over_mavlink(args: argparse.Namespace, mission: Mission, path: Path, ope
         except PreflightError as exc:
             backend.failsafe(SafeAction.LAND)
             raise RunError(str(exc)) from None
-        print(f"armed in {backend.mode}; flying at {rate:g} Hz (Ctrl-C: {mission.safety.safe_action})", flush=True)
+        notice(f"armed in {backend.mode}; flying at {rate:g} Hz (Ctrl-C: {mission.safety.safe_action})")
         previous = signal.signal(signal.SIGINT, monitor.interrupt)
         try:
-            result = run_mission(mission, vehicle, recorder=log, events=on_event, backend=args.backend,
+            result = run_mission(mission, vehicle, recorder=log, events=on_event, backend=run.backend,
                                  hooks=LoopHooks(stop_check=failsafe_check), lift_check=lift_check)  # fmt: skip
         except KeyboardInterrupt:
-            print(backend.failsafe(safe_action), file=sys.stderr, flush=True)
+            notice(backend.failsafe(safe_action), "error")
             raise
         finally:
             signal.signal(signal.SIGINT, previous)
         if backend.streaming and backend.health().armed:
             # the script ended in the air (an abort with hold) or the landing was not accepted
-            print(f"end of the run in the air: {backend.failsafe(safe_action)}", flush=True)
+            notice(f"end of the run in the air: {backend.failsafe(safe_action)}", "warning")
         summary = dict(result.summary)
         summary["seed"] = None
         figures = vehicle.loop_figures()
@@ -201,9 +249,9 @@ def run_over_mavlink(args: argparse.Namespace, mission: Mission, path: Path, ope
         summary["link"] = {**figures, "reanchors": vehicle.reanchors, "failsafe": fired,
                            "torque_dropped": backend.torque_ignored}  # fmt: skip
         if figures:
-            print(f"control loop {figures['loop_rate_hz']:.1f} Hz over {args.backend}, tick interval median "
-                  f"{figures['tick_interval_median_ms']:.2f} ms, jitter {figures['tick_interval_jitter_ms']:.2f} ms "
-                  f"(std), {100 * figures['late_tick_fraction']:.1f} % late (vehicle time)", flush=True)  # fmt: skip
+            notice(f"control loop {figures['loop_rate_hz']:.1f} Hz over {run.backend}, tick interval median "
+                   f"{figures['tick_interval_median_ms']:.2f} ms, jitter {figures['tick_interval_jitter_ms']:.2f} ms "
+                   f"(std), {100 * figures['late_tick_fraction']:.1f} % late (vehicle time)")  # fmt: skip
         if log is not None:
             log.close(summary)
             log = None

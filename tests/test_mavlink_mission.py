@@ -19,6 +19,8 @@ from pathlib import Path
 import pytest
 from aeromanip.logs.reader import LogReader
 from aeromanip.mission.app.cli import main
+from aeromanip.mission.events import MissionEvent, Notice
+from aeromanip.mission.mavlink_run import MavlinkRun, fly_mission
 from aeromanip.mission.mission_file import example_path, load_mission
 from aeromanip.vehicles.mavlink.link import MavlinkLink, mavlink, parse_signing_key
 from installed import AEROMANIP, cli_env
@@ -179,6 +181,33 @@ def test_without_arm_the_checks_run_and_nothing_flies(procs) -> None:
     assert run.wait(60.0) == 0
     assert any("not arming without --arm" in line for line in run.out)
     assert not any(kind == "armed" for _, kind, _ in sv.events())
+
+
+def test_the_flight_is_a_function_of_a_typed_config_reporting_through_a_sink(procs, capsys) -> None:
+    """``fly_mission`` without argparse: the pre-flight notices arrive on the sink as typed events
+    (connection first, the no-arm notice last), nothing is printed, no log is opened."""
+    _sv, port = sim_vehicle(procs, "ardupilot", None)
+    received: list[MissionEvent] = []
+    opened: list[dict[str, object]] = []
+
+    def open_log(settings: dict[str, object]) -> None:
+        opened.append(settings)
+
+    run = MavlinkRun(backend="mavlink", url=f"udpout:127.0.0.1:{port}", rate_hz=50.0)
+    code, summary = fly_mission(load_mission(example_path("pick-and-place")), run, received.append, open_log)
+    assert (code, summary, opened) == (0, None, [])
+    notices = [e.payload for e in received if isinstance(e.payload, Notice)]
+    assert len(notices) == len(received) >= 2
+    assert notices[0].message.startswith("connected: ardupilot on udpout:127.0.0.1:")
+    assert "not arming without --arm" in notices[-1].message
+    assert capsys.readouterr().out == ""
+
+
+def test_a_bad_run_config_is_refused_with_the_field() -> None:
+    with pytest.raises(ValueError, match="backend: expected mavlink or mavsdk"):
+        MavlinkRun(backend="serial", url="udpout:127.0.0.1:14550")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="rate"):
+        MavlinkRun(backend="mavlink", url="udpout:127.0.0.1:14550", rate_hz=0.0)
 
 
 def test_a_signed_link_rejects_an_unsigned_command(procs) -> None:

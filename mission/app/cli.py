@@ -21,13 +21,13 @@ from aeromanip.logs.live import DEFAULT_HOST, DEFAULT_PORT, LiveView, LiveViewEr
 from aeromanip.mission.app.arguments import mission_path
 from aeromanip.mission.app.bench import run_bench
 from aeromanip.mission.app.console import ProgressPrinter, print_mission_summary, print_table, write_json
+from aeromanip.mission.app.mavlink_cli import add_mavlink_arguments, add_sim_vehicle_parser, mavlink_run_from_args
 from aeromanip.mission.app.replay import add_replay_parser
 from aeromanip.mission.app.sweep_cli import add_sweep_parser, add_sweep_run_arguments, sweep_run_setup
 from aeromanip.mission.errors import UserError
 from aeromanip.mission.events import EventSink, MissionEvent
 from aeromanip.mission.loop import LoopHooks, RealTimePacer
-from aeromanip.mission.mavlink_cli import add_mavlink_arguments, add_sim_vehicle_parser
-from aeromanip.mission.mavlink_run import run_over_mavlink
+from aeromanip.mission.mavlink_run import fly_mission
 from aeromanip.mission.mission_file import example_names, example_text, load_mission
 from aeromanip.mission.mission_model import Mission
 from aeromanip.mission.rates import physics_step_problem, torque_rate_problem
@@ -216,13 +216,14 @@ def _tee(*sinks: EventSink) -> EventSink:
 def _run_mavlink(args: argparse.Namespace, mission: Mission, path: Path, log_path: Path | None,
                  live: LiveView | None) -> int:
     """``run --backend mavlink|mavsdk``: the MAVLink flight (mission/mavlink_run.py)."""
+    run = mavlink_run_from_args(args)
     print(f"mission {mission.name}: {len(mission.tasks)} task(s), joint {mission.vehicle.joint}, "
           f"backend {args.backend}, {args.connect}", flush=True)
 
     def open_log(settings: dict[str, object]) -> RunLog | None:
         return _run_log(log_path, live, mission, path, backend=args.backend, seed=None, settings=settings)
 
-    code, summary = run_over_mavlink(args, mission, path, open_log, ProgressPrinter(len(mission.tasks)))
+    code, summary = fly_mission(mission, run, ProgressPrinter(len(mission.tasks)), open_log)
     if summary is not None:
         print_mission_summary(summary)
         if log_path is not None:

@@ -19,6 +19,7 @@ from aeromanip.mission.events import (
     Landed,
     MassSwitched,
     MissionEvent,
+    Notice,
     PhaseStarted,
     Released,
 )
@@ -55,6 +56,9 @@ class ProgressPrinter:
         self.out = out
 
     def __call__(self, event: MissionEvent) -> None:
+        if isinstance(event.payload, Notice):  # a line of the flight outside the mission's clock
+            print(event.payload.message, file=sys.stderr if event.payload.level == "error" else self.out, flush=True)
+            return
         what = describe(event)
         if what is None:
             return
@@ -94,6 +98,8 @@ def describe(event: MissionEvent) -> str | None:
         return f"FAILSAFE ({p.cause}): {p.reason}; {p.result}"
     if isinstance(p, Landed):
         return "landed"
+    if isinstance(p, Notice):
+        return p.message
     return None
 
 

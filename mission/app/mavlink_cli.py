@@ -2,7 +2,7 @@
 mission's simulator, :func:`mission_plant_factory`), and the
 options and config builder the ``run`` command uses for ``--backend mavlink|mavsdk``.
 
-``mission/cli.py`` registers the command with ``add_sim_vehicle_parser(subparsers)`` and adds
+``mission/app/cli.py`` registers the command with ``add_sim_vehicle_parser(subparsers)`` and adds
 the connection options to ``run`` with ``add_mavlink_arguments(parser)``.
 """
 
@@ -12,12 +12,10 @@ import argparse
 import signal
 import sys
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, Any
-
-if TYPE_CHECKING:  # the MAVLink modules load only when a MAVLink command runs
-    from aeromanip.vehicles.mavlink.backend import MavlinkConfig
+from typing import Any
 
 from aeromanip.mission.errors import UserError
+from aeromanip.mission.mavlink_run import MavlinkRun
 from aeromanip.mission.mission_model import Mission
 from aeromanip.mission.sim_setup import mission_simulator
 from aeromanip.vehicles.simulator import SimulatedVehicle
@@ -161,27 +159,23 @@ def add_mavlink_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--configure", action="store_true", help="set the autopilot parameters the checks ask for")
 
 
-def mavlink_config_from_args(args: argparse.Namespace, mass_cal_kg: float, link_length_m: float,
-                             hover_norm: float | None = None) -> MavlinkConfig:
-    """A :class:`vehicles.mavlink.backend.MavlinkConfig` from the ``run`` options; raises
+def mavlink_run_from_args(args: argparse.Namespace) -> MavlinkRun:
+    """The :class:`aeromanip.mission.mavlink_run.MavlinkRun` of the ``run`` options; raises
     :class:`aeromanip.mission.errors.UserError` with a one-line reason."""
-    from aeromanip.vehicles.mavlink.backend import MavlinkConfig
-    from aeromanip.vehicles.mavlink.link import LinkError, parse_signing_key, parse_url
+    from aeromanip.vehicles.mavlink.link import LinkError, parse_signing_key
 
     if not args.connect:
         raise UserError("--connect: required with a MAVLink backend")
     try:
-        parse_url(args.connect)
         key = parse_signing_key(args.signing_key) if args.signing_key is not None else None
-        return MavlinkConfig(url=args.connect, mass_cal_kg=mass_cal_kg, link_length_m=link_length_m,
-                             autopilot=args.autopilot, rate_hz=args.rate, hover_norm=hover_norm,
-                             signing_key=key)  # fmt: skip
+        return MavlinkRun(backend=args.backend, url=args.connect, rate_hz=float(args.rate), autopilot=args.autopilot,
+                          signing_key=key, arm=bool(args.arm), configure=bool(args.configure))  # fmt: skip
     except (LinkError, ValueError) as exc:
         raise UserError(str(exc)) from None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m mission.mavlink_cli sim-vehicle ...`` (the same as ``aeromanip sim-vehicle``)."""
+    """``python -m aeromanip.mission.app.mavlink_cli sim-vehicle ...`` (the same as ``aeromanip sim-vehicle``)."""
     parser = argparse.ArgumentParser(prog="aeromanip")
     sub = parser.add_subparsers(dest="command", required=True)
     add_sim_vehicle_parser(sub)
