@@ -28,7 +28,7 @@ SUBPROTOCOL = "foxglove.sdk.v1"
 TOPICS = (ch.STATE, ch.REFERENCE, ch.COMMAND, ch.COMMAND_APPLIED, ch.INTERNALS)
 
 
-class _Viewer(threading.Thread):
+class SubscribingViewer(threading.Thread):
     """A client that subscribes to every channel, then reads (``reads``) or only holds the socket."""
 
     def __init__(self, url: str, reads: bool) -> None:
@@ -40,7 +40,8 @@ class _Viewer(threading.Thread):
         self.stop = threading.Event()
 
     def run(self) -> None:
-        from websockets.sync.client import connect  # a test dependency, only for this benchmark
+        from websockets.exceptions import ConnectionClosed  # a test dependency, only for this benchmark
+        from websockets.sync.client import connect
         from websockets.typing import Subprotocol
 
         with connect(self.url, subprotocols=[Subprotocol(SUBPROTOCOL)], open_timeout=10) as ws:
@@ -60,6 +61,8 @@ class _Viewer(threading.Thread):
                     msg = ws.recv(timeout=0.1)
                 except TimeoutError:
                     continue
+                except ConnectionClosed:  # the server went away first (the run ended)
+                    break
                 if isinstance(msg, bytes):
                     self.frames += 1
 
@@ -70,7 +73,7 @@ class _Viewer(threading.Thread):
 
 def _one_run(records: list[dict[str, dict[str, Any]]], viewer: str) -> tuple[float, float, int]:
     live = LiveView(port=0)
-    client = None if viewer == "none" else _Viewer(live.url, reads=viewer == "reading")
+    client = None if viewer == "none" else SubscribingViewer(live.url, reads=viewer == "reading")
     if client is not None:
         client.start()
         if not client.subscribed.wait(10):
