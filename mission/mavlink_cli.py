@@ -1,4 +1,5 @@
-"""Command-line pieces for flying over MAVLink: the ``aeromanip sim-vehicle`` command, and the
+"""Command-line pieces for flying over MAVLink: the ``aeromanip sim-vehicle`` command (its plant the
+mission's simulator, :func:`mission_plant_factory`), and the
 options and config builder the ``run`` command uses for ``--backend mavlink|mavsdk``.
 
 ``mission/cli.py`` registers the command with ``add_sim_vehicle_parser(subparsers)`` and adds
@@ -10,10 +11,16 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # the MAVLink modules load only when a MAVLink command runs
+    from aeromanip.vehicles.mavlink.backend import MavlinkConfig
 
 from aeromanip.mission.errors import UserError
+from aeromanip.mission.mission_model import Mission
+from aeromanip.mission.sim_setup import mission_simulator
+from aeromanip.vehicles.simulator import SimulatedVehicle
 
 
 def _error(message: str) -> int:
@@ -77,14 +84,26 @@ def add_sim_vehicle_parser(subparsers: Any) -> argparse.ArgumentParser:
     return p
 
 
+def mission_plant_factory(mission: Mission, tick_s: float, joint: str = "locked", seed: int | None = None,
+                          turbulence: bool = True) -> Callable[[], SimulatedVehicle]:
+    """The built-in simulator as the mission configures it (stand at home, objects, pads,
+    turbulence unless ``turbulence`` is False, thrust disturbance, actuator limits), stepped at
+    ``tick_s``, for the sim vehicle."""
+    def make() -> SimulatedVehicle:
+        sim = mission_simulator(mission, seed, physics_step=tick_s, turbulence=turbulence)
+        sim.joint = joint
+        return sim
+
+    return make
+
+
 def cmd_sim_vehicle(args: argparse.Namespace) -> int:
     """Run the sim vehicle until Ctrl-C / SIGTERM / --duration; 0 on a clean stop, 2 on errors."""
     from aeromanip.controller.params import ParameterError
-    from aeromanip.mission.mavlink_run import mission_plant_factory  # (moves with the MAVLink restructuring)
     from aeromanip.mission.mission_file import example_path, load_mission
     from aeromanip.mission.yaml_source import FileError
-    from aeromanip.vehicles.mavlink_link import LinkError, parse_signing_key
-    from aeromanip.vehicles.sim_vehicle import SimVehicleConfig, SimVehicleServer
+    from aeromanip.vehicles.mavlink.link import LinkError, parse_signing_key
+    from aeromanip.vehicles.simvehicle.server import SimVehicleConfig, SimVehicleServer
 
     try:
         if args.mission is not None and args.example is not None:
@@ -143,11 +162,11 @@ def add_mavlink_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def mavlink_config_from_args(args: argparse.Namespace, mass_cal_kg: float, link_length_m: float,
-                             hover_norm: float | None = None) -> Any:
-    """A :class:`vehicles.mavlink_backend.MavlinkConfig` from the ``run`` options; raises
+                             hover_norm: float | None = None) -> MavlinkConfig:
+    """A :class:`vehicles.mavlink.backend.MavlinkConfig` from the ``run`` options; raises
     :class:`aeromanip.mission.errors.UserError` with a one-line reason."""
-    from aeromanip.vehicles.mavlink_backend import MavlinkConfig
-    from aeromanip.vehicles.mavlink_link import LinkError, parse_signing_key, parse_url
+    from aeromanip.vehicles.mavlink.backend import MavlinkConfig
+    from aeromanip.vehicles.mavlink.link import LinkError, parse_signing_key, parse_url
 
     if not args.connect:
         raise UserError("--connect: required with a MAVLink backend")

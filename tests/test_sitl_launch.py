@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 import pytest
-from aeromanip.vehicles.mavlink_link import MavlinkLink
+from aeromanip.vehicles.mavlink.link import MavlinkLink
 from aeromanip.vehicles.sitl import SitlError, free_instance, px4_bin_farm, start_ardupilot, start_px4
 
 
