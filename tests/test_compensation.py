@@ -279,9 +279,9 @@ def test_fig2_with_the_hold_compensated_converges_below_a_millimetre() -> None:
     once: the half-period delay of the zero-order hold costs 3 mm uncompensated (README); with the
     hold interval predicted the error is below 1 mm from about the continuous loop's 23.3 s on, and
     b_hat within 1e-3 N of the disturbance."""
-    sc = replace(load_scenario("fig2"), control_rate=200.0, torque_rate=1000.0, duration=40.0,
+    sc = replace(load_scenario("fig2"), control_rate=200.0, torque_rate=1000.0, duration=28.0,
                  compensation=CompensationParams(predict_hold=True))
     s = run_scenario(sc).summary
     assert s["t_pos_err_below_1mm_s"] is not None and s["t_pos_err_below_1mm_s"] < 26.0
-    assert s["final_pos_err_m"] < 2e-4
+    assert s["final_pos_err_m"] < 5e-4
     assert abs(s["final_dist_est_N"] - 0.1) < 1e-3

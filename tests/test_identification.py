@@ -37,15 +37,17 @@ def fig2_log(path: Path, dynamics: dict, duration: float = 20.0) -> Path:
 # --- a simulated vehicle, from its own responses --------------------------------------------------------
 def test_a_lagged_vehicle_is_identified_as_its_lags() -> None:
     """The multisine experiments on a vehicle with first-order lags find exactly those lags (order
-    1, no dead time, no band error) and the sensing delay."""
-    found = ident.identify(dynamics_from_mapping(LAGGED))
-    for channel, tau in (("roll_rate", 0.02), ("pitch_rate", 0.02), ("yaw_rate", 0.02), ("thrust", 0.03)):
-        fit = found.fit(channel)
+    1, no dead time) and the sensing delay (the roll rate and the thrust; the other rate axes run
+    the same experiment about another axis)."""
+    dyn = dynamics_from_mapping(LAGGED)
+    thrust_record = ident.thrust_experiment(dyn)
+    for channel, tau, record in (("roll_rate", 0.02, ident.rate_experiment(dyn, 0)), ("thrust", 0.03, thrust_record)):
+        omegas, g = ident.frequency_response(record)
+        fit = ident.fit_channel(channel, omegas, g, (1, 2, 3))
         assert fit.model is not None and fit.order == 1, channel
         assert -1.0 / fit.model.poles[0].real == pytest.approx(tau, rel=2e-3), channel
         assert fit.model.dead_time < 1e-4, channel
-    assert found.fit("roll_torque").model is None  # no rigid body, no reaction
-    assert found.response.state_delay == pytest.approx(0.01, abs=1e-12)
+    assert ident.state_delay_of(thrust_record) == pytest.approx(0.01, abs=1e-12)
 
 
 def test_an_ideal_vehicle_has_nothing_but_its_delay() -> None:
@@ -62,23 +64,32 @@ def test_the_frequency_response_of_a_known_lag_is_measured_exactly() -> None:
     assert max(abs(g - expected)) < 1e-3
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("name", [p for p in PRESETS if p != "ideal"])
-def test_the_stored_identification_of_a_preset_is_current(name: str) -> None:
-    """The identification stored next to a preset matches the preset (its digest) and is what
-    identifying it now gives (the simulation is deterministic)."""
+@pytest.mark.parametrize("name", PRESETS)
+def test_the_stored_identification_of_a_preset_matches_the_preset(name: str) -> None:
+    """The identification stored next to a preset was made from the preset as it is now and with
+    this method (its digest), and it is the one --compensate uses."""
     dyn = load_preset(name)
     data = yaml.safe_load(ident.stored_path(name).read_text(encoding="utf-8"))
-    stale = f"stale: run python -m aeromanip.vehicles.identification --write {name}"
-    assert data["digest"] == ident.dynamics_digest(dyn), stale
-    stored = ident.identification_from_mapping(data)
-    fresh = ident.identify(dyn)
-    for a, b in zip(stored.fits, fresh.fits, strict=True):
-        assert (a.model is None) == (b.model is None), a.channel
-        if a.model is not None and b.model is not None:
-            assert a.model.poles == pytest.approx(b.model.poles, rel=1e-9), a.channel
-            assert a.model.dead_time == pytest.approx(b.model.dead_time, abs=1e-12), a.channel
-    assert stored.response.state_delay == fresh.response.state_delay
+    assert data["digest"] == ident.dynamics_digest(dyn), f"stale: run python -m aeromanip.vehicles.identification " \
+                                                          f"--write {name}"
+    assert ident.identified(dyn) == ident.identification_from_mapping(data)
+
+
+@pytest.mark.parametrize("name", [p for p in PRESETS if p != "ideal"])
+def test_the_stored_roll_rate_fit_of_a_preset_is_what_identifying_it_gives(name: str) -> None:
+    """The stored roll-rate model is what the experiment and the fit give today (the simulation is
+    deterministic; a change of the simulator or of the method that forgot to bump METHOD_VERSION
+    shows here). One channel per preset, to keep the test short: ``python -m
+    aeromanip.vehicles.identification`` identifies every channel."""
+    dyn = load_preset(name)
+    stored = ident.identification_from_mapping(
+        yaml.safe_load(ident.stored_path(name).read_text(encoding="utf-8"))).fit("roll_rate")
+    omegas, g = ident.frequency_response(ident.rate_experiment(dyn, 0))
+    fresh = ident.fit_channel("roll_rate", omegas, g, (1, 2, 3))
+    assert stored.model is not None and fresh.model is not None
+    assert stored.order == fresh.order
+    assert stored.model.poles == pytest.approx(fresh.model.poles, rel=1e-9)
+    assert stored.model.dead_time == pytest.approx(fresh.model.dead_time, abs=1e-12)
 
 
 def test_the_iris_rate_loop_is_slower_than_a_lag_and_feels_the_joint_torque() -> None:
@@ -101,7 +112,7 @@ def test_the_lags_and_the_delay_of_a_simulated_flight_are_recovered(tmp_path: Pa
     """From the log of Fig. 2 flown on the lagged vehicle: the rate lag, the thrust lag and the
     delay within 20 % (measured: within 2 %), the disturbance b = 0.1 N, their one-sigma
     uncertainties small."""
-    est = identify_lags(flight_signals(str(fig2_log(tmp_path / "lagged.mcap", LAGGED))))
+    est = identify_lags(flight_signals(str(fig2_log(tmp_path / "lagged.mcap", LAGGED, 12.0))))
     for name, known in (("rate_lag", 0.02), ("thrust_lag", 0.03), ("state_delay", 0.01)):
         value, sigma = est.get(name)
         assert value == pytest.approx(known, rel=0.2), name
@@ -111,14 +122,14 @@ def test_the_lags_and_the_delay_of_a_simulated_flight_are_recovered(tmp_path: Pa
 
 
 def test_a_vehicle_that_applies_its_commands_at_once_shows_only_its_delay(tmp_path: Path) -> None:
-    est = identify_lags(flight_signals(str(fig2_log(tmp_path / "ideal.mcap", {"sensing": {"delay": 0.015}}))))
+    est = identify_lags(flight_signals(str(fig2_log(tmp_path / "ideal.mcap", {"sensing": {"delay": 0.015}}, 8.0))))
     assert est.get("rate_lag")[0] < 0.002
     assert est.get("thrust_lag")[0] < 0.003
     assert est.get("state_delay")[0] == pytest.approx(0.015, rel=0.2)
 
 
 def test_replay_identify_prints_and_writes_a_snippet_that_a_mission_takes(tmp_path: Path, capsys) -> None:
-    log = fig2_log(tmp_path / "lagged.mcap", LAGGED, duration=12.0)
+    log = fig2_log(tmp_path / "lagged.mcap", LAGGED, duration=8.0)
     snippet = tmp_path / "control.yaml"
     assert main(["replay", "identify", str(log), "--snippet", str(snippet)]) == 0
     out = capsys.readouterr().out

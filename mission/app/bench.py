@@ -1,4 +1,5 @@
-"""`aeromanip bench`: the controller's cost per call, the simulator's cost per physics step, and
+"""`aeromanip bench`: the controller's cost per call (plain, and through the compensation stage
+with the iris preset's identified response), the simulator's cost per physics step, and
 the 90 s Fig. 2 run sampled at 200 Hz (1 ms physics step, torque held, no logging) beside a
 naive baseline that integrates the same plant and controller with scipy's ``solve_ivp``, and the
 MCAP log of the shipped ``pick-and-place`` mission: its size per simulated minute and the log
@@ -16,14 +17,18 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from aeromanip.controller.compensation import CompensationParams, Compensator
 from aeromanip.controller.decoupled import DecoupledController
 from aeromanip.controller.types import DistEst
+from aeromanip.mission.loop import LoopTiming, compensated_tick
 from aeromanip.mission.mission_file import example_path, load_example
 from aeromanip.mission.run_log import RunLog
 from aeromanip.mission.runner import run_mission
 from aeromanip.mission.scenario import Scenario, load_scenario
 from aeromanip.mission.scenario_runner import run_scenario
 from aeromanip.mission.sim_setup import scenario_initial_state, scenario_simulator
+from aeromanip.vehicles.dynamics import load_preset
+from aeromanip.vehicles.identification import identified_response
 from aeromanip.vehicles.plant import list_to_state, plant_rhs, state_to_list
 from scipy.integrate import solve_ivp
 
@@ -42,6 +47,42 @@ def _median_time(fn: Any, repeats: int, number: int) -> float:
 def sampled_fig2(duration: float = 90.0) -> Scenario:
     sc = load_scenario("fig2")
     return replace(sc, control_rate=200.0, physics_step=0.001, torque_rate=None, duration=duration)
+
+
+def compensated_call_times(repeats: int = 5, number: int = 500) -> tuple[float, float]:
+    """Median wall time [s] of one control-tick call through the compensation stage (predict over
+    the delay and the hold, the law, the joint torque at its own instant, the lead, remember) and
+    of one torque sub-tick's (predict, the law), on Fig. 2 at 200 Hz with the torque at 1 kHz,
+    flown 1.3 s on the iris preset with ``--compensate``'s response."""
+    sc = replace(load_scenario("fig2"), control_rate=200.0, physics_step=0.001, torque_rate=1000.0,
+                 dynamics=load_preset("iris"))
+    assert sc.control_rate is not None
+    timing = LoopTiming(sc.control_rate, sc.torque_rate)
+    sub = timing.period / timing.sub_ticks
+    stage = Compensator(CompensationParams(identified_response(sc.dynamics), predict_hold=True), timing.period, sub)
+    ctrl = DecoupledController(sc.vehicle, sc.gains)
+    sim = scenario_simulator(sc)
+    memory = None
+    est: DistEst = 0.0
+    for _ in range(260):
+        tick = compensated_tick(sim, ctrl, sc.reference, est, timing, stage, memory)
+        memory, est = tick.compensation, tick.next_dist_est
+    state, t = sim.state(), sim.time
+
+    def control_call() -> None:
+        pred = stage.predict(memory, state, t, ctrl.vehicle, False, est, torque_hold=sub)
+        law = ctrl.evaluate(pred.state, sc.reference.sample(pred.t_law), est)
+        torque = None
+        if pred.torque_state is not None and pred.t_torque is not None:
+            torque = ctrl.link_torque_at(pred.torque_state, sc.reference.sample(pred.t_torque), est,
+                                         law.internals.thrust_acc)
+        stage.remember(memory, pred, stage.lead(pred, law.command, torque))
+
+    def torque_call() -> None:
+        pred = stage.predict(memory, state, t + sub, ctrl.vehicle, False, est, stage.torque_offset(sub))
+        ctrl.evaluate(pred.state, sc.reference.sample(pred.t_law), est)
+
+    return _median_time(control_call, repeats, number), _median_time(torque_call, repeats, number)
 
 
 def baseline_run(sc: Scenario, max_step: float = float("inf")) -> float:
@@ -133,6 +174,7 @@ def run_bench(repeats: int = 3, baseline_repeats: int = 1) -> dict[str, float]:
     rs = sc.reference.sample(1.3)
     call_s = _median_time(lambda: ctrl.evaluate(state, rs, 0.05), max(5, repeats), 2000)
     step_s = _median_time(lambda: sim.advance(0.001), max(5, repeats), 2000)
+    comp_call_s, comp_torque_s = compensated_call_times(max(5, repeats))
     walls = []
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -152,6 +194,8 @@ def run_bench(repeats: int = 3, baseline_repeats: int = 1) -> dict[str, float]:
     logs = log_bench(repeats=repeats)
     return {
         "controller_call_us_median": call_s * 1e6,
+        "compensated_call_us_median": comp_call_s * 1e6,
+        "compensated_torque_subtick_us_median": comp_torque_s * 1e6,
         "physics_step_us_median": step_s * 1e6,
         "fig2_wall_s_median": wall,
         "fig2_real_time_factor": sc.duration / wall,

@@ -71,11 +71,20 @@ def cmd_sim(args: argparse.Namespace) -> int:
     problem = continuous_problem(sc.control_rate, sc.gains, sc.dynamics)
     if problem is not None:
         raise UserError(f"{sc.name}: control continuous: {problem}")
+    if not args.compensate_time_scale > 0.0:
+        raise UserError(f"--compensate-time-scale: expected a positive factor, got {args.compensate_time_scale}")
     if args.compensate:
         if sc.control_rate is None:
             raise UserError("--compensate: needs a sampled control rate (--control HZ): the continuous closed loop "
                             "has no hold interval and no vehicle response to compensate")
-        sc = replace(sc, compensation=CompensationParams(identified_compensation(sc.dynamics), predict_hold=True))
+        response = identified_compensation(sc.dynamics)
+        if args.compensate_time_scale != 1.0:
+            print(f"compensation: every time constant, dead time and the delay {args.compensate_time_scale:g} times "
+                  "the identified (a model that is wrong by that factor)")
+            response = response.with_time_scale(args.compensate_time_scale)
+        sc = replace(sc, compensation=CompensationParams(response, predict_hold=True))
+    elif args.compensate_time_scale != 1.0:
+        raise UserError("--compensate-time-scale: only with --compensate")
     mode = "continuous" if sc.control_rate is None else f"sampled at {sc.control_rate:g} Hz"
     if sc.torque_rate is not None:
         mode += f", torque at {sc.torque_rate:g} Hz"
@@ -286,6 +295,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "overrides the file's dynamics section)")
     p.add_argument("--compensate", action="store_true", help="compensate the vehicle's response as identified from "
                    "the dynamics (rate loop, motors, joint-torque reaction, state delay) and the zero-order hold")
+    p.add_argument("--compensate-time-scale", type=float, default=1.0, metavar="FACTOR",
+                   help="with --compensate: scale every identified time constant, dead time and the delay by FACTOR "
+                        "(e.g. 0.7 or 1.3: how the compensation degrades when its model is wrong)")
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("run", help="fly a pick-and-place mission (built-in simulator by default)")
