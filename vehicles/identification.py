@@ -349,7 +349,7 @@ def fit_response(omegas: np.ndarray, g: np.ndarray, order: int, dc: str = "unit"
     if np.any(np.roots(den).real >= 0.0):
         num, den = _coefficients(p0, order, dc)
         x = x0
-    model = LinearResponse.from_transfer_function(num, den, float(x[-1]))
+    model = LinearResponse.from_transfer_function([float(v) for v in num], [float(v) for v in den], float(x[-1]))
     err = float(np.max(np.abs(_model_values(num, den, float(x[-1]), omegas[band]) - g[band]))) / size
     return model, err
 
@@ -408,8 +408,13 @@ def identify(dynamics: VehicleDynamics) -> Identification:
         omegas, g = frequency_response(torque_experiment(dynamics, axis))
         fits_list.append(fit_channel(f"{name}_torque", omegas, g, (2, 3, 4), dc="zero"))
     fits = tuple(fits_list)
-    models = [f.model for f in fits]
-    return Identification(VehicleResponse(*models, state_delay=delay), fits)
+    return Identification(_response(fits, delay), fits)
+
+
+def _response(fits: Sequence[ChannelFit], state_delay: float) -> VehicleResponse:
+    """The response of the channel fits (in :data:`CHANNELS` order) and the state delay [s]."""
+    m = [f.model for f in fits]
+    return VehicleResponse(m[0], m[1], m[2], m[3], m[4], m[5], state_delay=state_delay)
 
 
 # -- stored results -----------------------------------------------------------------------------------
@@ -456,7 +461,7 @@ def identification_from_mapping(data: dict[str, object]) -> Identification:
                                None if first is None else (float(first[0]), float(first[1]))))
     delay = data["state_delay"]
     assert isinstance(delay, float | int)
-    return Identification(VehicleResponse(*(f.model for f in fits), state_delay=float(delay)), tuple(fits))
+    return Identification(_response(fits, float(delay)), tuple(fits))
 
 
 def stored_path(name: str, *, source: bool = False) -> Path:
