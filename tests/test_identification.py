@@ -8,6 +8,7 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from aeromanip.logs.reader import LogReader
@@ -166,3 +167,16 @@ def test_the_logged_signals_are_the_applied_commands(tmp_path: Path) -> None:
     assert len(sig.t) == len(applied)
     assert sig.thrust[5] == applied[5]["thrust"]
     assert math.isclose(sig.total_mass, 1.442 + 0.35)
+
+
+def test_replay_identify_warns_of_what_the_flight_does_not_pin_down() -> None:
+    """An estimate at the search's bound or with a one-sigma uncertainty over half its value is
+    named; the well-determined ones are not."""
+    from aeromanip.mission.app.identify import MAX_LAG, LagEstimate
+
+    corr = np.eye(4)
+    est = LagEstimate((MAX_LAG, 0.03, 0.01, 0.1), (0.0, 0.0005, 0.02, 0.001), corr, 10, 10, 1e-3, 1e-3)
+    problems = est.undetermined()
+    assert len(problems) == 2
+    assert problems[0].startswith("rate_lag is at the search's bound")
+    assert problems[1].startswith("state_delay is not pinned down")

@@ -46,6 +46,8 @@ WINDOW_TICKS = 8
 """Control ticks per window."""
 MAX_DELAY = 0.1
 """s: the largest delay considered."""
+MAX_LAG = 1.0
+"""s: the largest lag considered."""
 PARAMETERS = ("rate_lag", "thrust_lag", "state_delay", "thrust_disturbance")
 UNITS = ("s", "s", "s", "N")
 
@@ -82,6 +84,18 @@ class LagEstimate:
     def get(self, name: str) -> tuple[float, float]:
         i = PARAMETERS.index(name)
         return self.values[i], self.sigmas[i]
+
+    def undetermined(self) -> list[str]:
+        """The lags and the delay this flight does not pin down: at a bound of the search, or with
+        a one-sigma uncertainty larger than half the value."""
+        out = []
+        for name, upper in (("rate_lag", MAX_LAG), ("thrust_lag", MAX_LAG), ("state_delay", MAX_DELAY)):
+            v, s = self.get(name)
+            if v >= upper * (1.0 - 1e-6):
+                out.append(f"{name} is at the search's bound ({upper:g} s)")
+            elif s > 0.5 * v and s > 1e-4:
+                out.append(f"{name} is not pinned down by this flight (+- {1e3 * s:.1f} ms at 1 sigma)")
+        return out
 
     def snippet(self, source: str) -> str:
         """The ``control`` keys to paste into a mission file."""
@@ -211,7 +225,7 @@ def identify_lags(sig: FlightSignals) -> LagEstimate:
     if n < 8:
         raise UserError(f"too few windows in flight to identify ({n}; at least 8)")
     lower = np.array([0.0, 0.0, 0.0, -np.inf])
-    upper = np.array([1.0, 1.0, MAX_DELAY, np.inf])
+    upper = np.array([MAX_LAG, MAX_LAG, MAX_DELAY, np.inf])
     w_rot, w_vel = 0.005, 0.01
     best: tuple[float, np.ndarray] | None = None
     for d0 in (0.0, 0.01, 0.03):  # a few starts: the cost is not convex in the delay
@@ -253,6 +267,9 @@ def cmd_replay_identify(args: argparse.Namespace) -> int:
         print(f"  {name:<19} {scale * v:9.2f} +- {scale * s:.2f} {shown} (1 sigma)")
     c = est.correlation
     print(f"  correlation: rate_lag/state_delay {c[0, 2]:+.2f}, thrust_lag/state_delay {c[1, 2]:+.2f}")
+    for problem in est.undetermined():
+        print(f"  warning: {problem}: check the snippet's value before flying it (a rate loop that is not a "
+              "first-order lag, measurement noise, or too little excitation)")
     snippet = est.snippet(args.log)
     print("\nmission-file snippet:\n")
     print(snippet, end="")
