@@ -10,6 +10,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from aeromanip.controller.compensation import CompensationParams
 from aeromanip.controller.decoupled import DecoupledController
 from aeromanip.controller.params import Gains, ParameterError, VehicleParams
 from aeromanip.controller.references import CircleRef, CompositeRef, FixedDirRef, PointRef, SwingDirRef
@@ -55,8 +56,9 @@ class Scenario:
     """A closed-loop simulation: the true vehicle, the controller gains, the disturbance b [N],
     estimator on/off, duration [s], the control mode (``None`` = continuous, else a rate in Hz),
     the physics step [s] of sampled-data runs, the RK4 step [s] of continuous runs, the optional
-    joint-torque rate [Hz], the initial state, the references, the load-mass events and the
-    simulated vehicle's dynamics (``dynamics:``, ideal by default)."""
+    joint-torque rate [Hz], the initial state, the references, the load-mass events, the
+    simulated vehicle's dynamics (``dynamics:``, ideal by default) and the controller's
+    compensation stage (None: off; ``aeromanip sim --compensate``, controller/compensation.md)."""
 
     name: str
     vehicle: VehicleParams
@@ -72,6 +74,7 @@ class Scenario:
     reference: CompositeRef
     events: tuple[MassEvent, ...]
     dynamics: VehicleDynamics = IDEAL
+    compensation: CompensationParams | None = None
 
 
 def shipped_scenarios() -> list[str]:
@@ -176,7 +179,7 @@ def continuous_problem(control_rate: float | None, gains: Gains, dynamics: Vehic
     if gains.disturbance_model == "force3":
         return ("force3 needs a sampled control rate (control: HZ): the continuous closed loop integrates "
                 "the thrust model's scalar estimate only")
-    if dynamics.rigid or dynamics.sensing != SensingParams():
+    if dynamics.rigid or dynamics.lagged or dynamics.sensing != SensingParams():
         return (f"dynamics {dynamics.name or dynamics.kind} needs a sampled control rate (control: HZ): the "
                 "continuous closed loop is the paper's ideal plant, its state exact")
     return None
