@@ -24,17 +24,24 @@ a gripper that grasps the objects it can reach.
 rate controller and mixer, which drive four motors on a rigid body). With either, its ``sensing``
 makes :meth:`SimulatedVehicle.state` report the state late and noisy (``vehicles/state_sensing.py``);
 :meth:`SimulatedVehicle.true_state` is always the truth.
+
+With ``rigid_body`` dynamics the simulator can also be flown by someone else's rate controller:
+:meth:`SimulatedVehicle.advance_motors` holds per-motor thrust commands (a real autopilot's motor
+outputs, ``vehicles/bridge/``) instead of a command for the on-board rate controller; the vehicle
+then touches down by itself when it reaches the stand, a pad or the ground (:meth:`touch_down`),
+and :attr:`SimulatedVehicle.specific_force` is what an IMU on the quadrotor measures.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+from aeromanip.controller.heading import attitude_from, heading_of
 from aeromanip.controller.params import ParameterError, VehicleParams, require_positive
 from aeromanip.controller.types import Command, VehicleState
-from aeromanip.controller.vec3 import ZERO, Vec3
+from aeromanip.controller.vec3 import E3, ZERO, Vec3
 from aeromanip.vehicles.airframe import RigidAirframe
 from aeromanip.vehicles.dynamics import IDEAL, VehicleDynamics
 from aeromanip.vehicles.limits import CommandLimits, saturate
@@ -185,6 +192,9 @@ class SimulatedVehicle:
             self._rate_ctrl = RateController(dyn.rate_controller, dyn.mixer, dyn.motors, self.physics_step)
         self._rate_countdown = 0
         self._motor_commands: list[float] = []
+        self._specific_force: Vec3 = (0.0, 0.0, plant.vehicle.gravity)
+        self.touchdowns: list[tuple[float, float]] = []
+        """(time [s], speed [m/s]) of every touchdown of :meth:`advance_motors`."""
 
     # -- Vehicle interface -------------------------------------------------------------------
     @property
@@ -483,6 +493,91 @@ class SimulatedVehicle:
             self._tick()
             self._finish_step()
             self._record()
+
+    @property
+    def specific_force(self) -> Vec3:
+        """What an accelerometer at the quadrotor's centre of mass measured over the last step of
+        :meth:`advance_motors`: the mean acceleration minus gravity, ``R^T ((V(t+h) - V(t))/h +
+        g e3)``, in the body frame FLU [m/s^2] (at rest level: ``(0, 0, +g)``), with R the
+        attitude at the end of the step."""
+        return self._specific_force
+
+    def advance_motors(self, thrust_commands: Sequence[float], duration: float) -> None:
+        """Integrate ``duration`` [s] (a whole number of physics steps) holding the per-motor thrust
+        commands [N] (motor order of ``vehicles/motors.py``): the motors, rigid body and plant of
+        ``rigid_body`` dynamics without the on-board rate controller, for an autopilot that is
+        the rate controller itself. Lift-off needs the thrust to exceed the weight; reaching the
+        stand, a pad or the ground brings the vehicle to rest (:meth:`touch_down`)."""
+        airframe = self._airframe
+        if airframe is None:
+            raise ValueError("dynamics: motor commands need rigid_body dynamics (a preset such as iris)")
+        n = steps_in(duration, self.physics_step, "duration")
+        commands = list(thrust_commands)
+        b = self._plant.thrust_disturbance
+        g = self._plant.vehicle.gravity
+        h = self.physics_step
+        start = self._t
+        for k in range(n):
+            t = start + k * h
+            s = self._s
+            if self.resting:
+                total, _ = airframe.step_motors(commands)
+                if not self._lifts_off(total + b):
+                    self._specific_force = self._at_rest_force(g)
+                    self._tick()
+                    self._record()
+                    continue
+                self.resting = False
+            v0x, v0y, v0z = s[9], s[10], s[11]
+            force = self._force(t, list_to_state(s)) if self._force is not None else None
+            self._s = airframe.unpack(self._rk4(airframe.step_field(s, commands, b, ZERO, force), t,
+                                                airframe.pack(s), h))
+            self._tick()
+            self._finish_step()
+            if self.touch_down():
+                self._specific_force = self._at_rest_force(g)
+            else:
+                s = self._s
+                ax, ay, az = (s[9] - v0x) / h, (s[10] - v0y) / h, (s[11] - v0z) / h + g
+                self._specific_force = (s[12] * ax + s[15] * ay + s[18] * az, s[13] * ax + s[16] * ay + s[19] * az,
+                                        s[14] * ax + s[17] * ay + s[20] * az)
+            self._record()
+
+    def _at_rest_force(self, gravity: float) -> Vec3:
+        """The accelerometer at rest: ``R^T g e3``."""
+        s = self._s
+        return (s[18] * gravity, s[19] * gravity, s[20] * gravity)
+
+    def touch_down(self) -> bool:
+        """Ground contact of :meth:`advance_motors`: when the quadrotor, moving down, reaches the
+        launch stand (within its radius) or the link tip reaches the pad or ground under it, the
+        vehicle comes to rest there, level at its heading with the link hanging down, its
+        velocities and body rate zero (the landing gear settles; the speed at contact is kept in
+        :attr:`touchdowns`). True when it touched down in this step."""
+        s = self._s
+        if self.resting or s[11] > 0.0:
+            return False
+        world = self.world
+        stand = world.stand
+        length = self._plant.vehicle.link_length
+        rest_z = None
+        if (stand is not None and (s[6] - stand[0]) ** 2 + (s[7] - stand[1]) ** 2 <= STAND_RADIUS**2
+                and s[8] <= stand[2]):
+            rest_z = stand[2]
+        surface = surface_height(world, s[0], s[1])
+        if s[2] <= surface:
+            rest_z = max(rest_z if rest_z is not None else surface + length, surface + length)
+        if rest_z is None:
+            return False
+        speed = math.sqrt(s[9] ** 2 + s[10] ** 2 + s[11] ** 2)
+        self.touchdowns.append((self._t, speed))
+        heading = heading_of(((s[12], s[13], s[14]), (s[15], s[16], s[17]), (s[18], s[19], s[20])))
+        rest = rest_state((s[6], s[7], rest_z), E3, length)
+        self._s = state_to_list(VehicleState(rest.quad_pos, ZERO, rest.load_pos, ZERO, attitude_from(E3, heading)))
+        self.resting = True
+        if self._airframe is not None:
+            self._airframe.land()
+        return True
 
     def advance_closed_loop(self, duration: float, feedback: Feedback, aux: float) -> float:
         """Integrate the plant with ``feedback`` evaluated at every Runge-Kutta stage and the
