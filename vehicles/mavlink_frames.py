@@ -191,3 +191,45 @@ class HoverCalibration:
     def hover_fraction(self, total_mass_kg: float) -> float:
         """Normalised thrust needed to hover ``total_mass_kg``: the thrust-margin figure."""
         return self.hover_norm * total_mass_kg / self.mass_cal_kg
+
+
+# -- Euler angles ------------------------------------------------------------------------------
+def euler_ned_frd(attitude_enu_flu: Mat3) -> Vec3:
+    """(roll, pitch, yaw) [rad] of the body FRD in local NED, the Z-Y-X (yaw, pitch, roll)
+    angles MAVLink's VISION_POSITION_ESTIMATE and ATTITUDE carry, from the controller's
+    attitude R."""
+    m = attitude_enu_flu_to_ned_frd(attitude_enu_flu)
+    return (math.atan2(m[2][1], m[2][2]), -math.asin(max(-1.0, min(1.0, m[2][0]))), math.atan2(m[1][0], m[0][0]))
+
+
+# -- geodetic (MAVLink's global frame) -----------------------------------------------------------
+EARTH_RADIUS_M = 6371000.0
+"""Mean Earth radius [m] of the local flat-Earth map (PX4's CONSTANTS_RADIUS_OF_EARTH)."""
+
+
+@dataclass(frozen=True)
+class GeoOrigin:
+    """Where a local frame's origin is on Earth: latitude and longitude [deg], altitude above
+    mean sea level [m]."""
+
+    latitude_deg: float
+    longitude_deg: float
+    altitude_m: float
+
+
+def ned_to_geodetic(origin: GeoOrigin, pos_ned: Vec3) -> tuple[float, float, float]:
+    """(latitude [deg], longitude [deg], altitude [m]) of a point ``pos_ned`` [m] from ``origin``
+    in its local NED frame (equirectangular map: within 1 mm of the autopilots' own projections
+    over a few hundred metres)."""
+    east_radius = EARTH_RADIUS_M * math.cos(math.radians(origin.latitude_deg))
+    lat = origin.latitude_deg + math.degrees(pos_ned[0] / EARTH_RADIUS_M)
+    lon = origin.longitude_deg + math.degrees(pos_ned[1] / east_radius)
+    return lat, lon, origin.altitude_m - pos_ned[2]
+
+
+def geodetic_to_ned(origin: GeoOrigin, latitude_deg: float, longitude_deg: float, altitude_m: float) -> Vec3:
+    """The inverse of :func:`ned_to_geodetic`: the local NED position [m] of a geodetic point."""
+    east_radius = EARTH_RADIUS_M * math.cos(math.radians(origin.latitude_deg))
+    n = math.radians(latitude_deg - origin.latitude_deg) * EARTH_RADIUS_M
+    e = math.radians(longitude_deg - origin.longitude_deg) * east_radius
+    return (n, e, origin.altitude_m - altitude_m)
