@@ -20,6 +20,7 @@ from typing import Literal
 FieldKind = Literal["number", "vec3", "mat3", "string", "string_or_null", "integer_or_null", "object"]
 
 STATE = "/vehicle/state"
+TRUTH = "/vehicle/truth"
 REFERENCE = "/reference"
 COMMAND = "/command"
 COMMAND_APPLIED = "/command/applied"
@@ -177,11 +178,29 @@ CHANNELS: dict[str, Channel] = {
         )),
         Channel(SUMMARY, "aeromanip.MissionSummary", "The run's summary, written once at the end (its JSON text "
                 "on the wire)"),
+        Channel(TRUTH, "aeromanip.VehicleTruth", "The true state of a simulated vehicle whose state estimate "
+                "comes from elsewhere (an autopilot flying the simulator: /vehicle/state is its estimate)", (
+            _T,
+            _f("quad_pos", "vec3", "m", "P, quadrotor position (world, z up)"),
+            _f("quad_vel", "vec3", "m/s", "V, quadrotor velocity"),
+            _f("load_pos", "vec3", "m", "p, load position"),
+            _f("load_vel", "vec3", "m/s", "v, load velocity"),
+            _f("attitude", "mat3", "", "R, rotation body (FLU) -> world, row-major"),
+            _f("body_rate", "vec3", "rad/s", "the quadrotor's angular velocity, body frame FLU"),
+            _f("specific_force", "vec3", "m/s^2", "what an accelerometer at the quadrotor measures, body frame FLU"),
+            _f("thrust", "number", "N", "the rotors' total thrust"),
+            _f("load_mass", "number", "kg", "the true mass at the link tip (gripper and the object it holds)"),
+            _f("resting", "number", "", "1 while the vehicle rests on a surface, else 0"),
+        )),
     )
 }
 
 REPLAY_TOPICS: tuple[str, ...] = tuple(CHANNELS)
 """The replay-critical channels, in the order they are registered."""
+
+OPTIONAL_TOPICS: tuple[str, ...] = (TRUTH,)
+"""Channels only some runs have: the true state of a simulated vehicle when the state on
+``/vehicle/state`` is someone else's estimate (the autopilot-in-the-loop bridge's log)."""
 
 REQUIRED_TOPICS: tuple[str, ...] = (STATE, REFERENCE, COMMAND, INTERNALS, EVENTS)
 """Channels every log of aeromanip 0.1.0 has (it registered every channel when opened). A log of

@@ -52,8 +52,9 @@ def _unit(v: Sequence[float]) -> list[float]:
 
 
 def tick_records(t: float, load_mass: float = 0.0, tick: str = "control") -> dict[str, dict[str, Any]]:
-    """The records of one control tick at ``t``: state, reference, command, applied command and
-    controller internals."""
+    """The records of one control tick at ``t``: state, reference, command, applied command,
+    controller internals, and the truth of which the state is an estimate (off by a few
+    millimetres)."""
     pos, vel, acc, jerk = _ref(t)
     decay = math.exp(-0.05 * t)
     err = [0.05 * decay * math.sin(1.3 * t), 0.04 * decay * math.cos(0.9 * t), 0.02 * math.sin(0.7 * t)]
@@ -86,6 +87,10 @@ def tick_records(t: float, load_mass: float = 0.0, tick: str = "control") -> dic
                        "heading": yaw},
         ch.COMMAND: command,
         ch.COMMAND_APPLIED: applied,
+        ch.TRUTH: {"t": t, "quad_pos": [quad[0] - 0.004 * math.sin(0.3 * t), quad[1] + 0.003, quad[2] - 0.002],
+                   "quad_vel": [quad_v[0] - 0.01 * math.cos(0.3 * t), quad_v[1], quad_v[2]], "load_pos": load,
+                   "load_vel": load_v, "attitude": att, "body_rate": rate, "specific_force": [0.0, 0.0, 9.81 + acc[2]],
+                   "thrust": thrust, "load_mass": load_mass, "resting": 0.0},
         ch.INTERNALS: {
             "t": t, "cm_pos_err": err, "cm_vel_err": err_rate, "acc_cmd": [acc[0], acc[1], acc[2] + 9.81],
             "thrust_dir_cmd": thrust_dir, "thrust_dir_err": 1.0 - math.cos(0.01 * math.sin(t)),

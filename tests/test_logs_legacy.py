@@ -42,8 +42,12 @@ def test_the_fixture_is_a_json_log_of_0_1_0() -> None:
 def test_records_are_the_stored_json() -> None:
     """Every stored field reads back as stored; a field this version added reads as NaN."""
     stored = stored_json()
+    assert {t for t in ch.REPLAY_TOPICS if t not in stored} == set(ch.OPTIONAL_TOPICS)
     with LogReader(LEGACY) as log:
         for topic in (*ch.REPLAY_TOPICS, ch.TF, ch.SCENE):
+            if topic in ch.OPTIONAL_TOPICS:
+                assert log.records(topic) == [], topic
+                continue
             records = log.records(topic)
             assert [{k: r[k] for k in s} for r, s in zip(records, stored[topic], strict=True)] == stored[topic], topic
             spec = ch.CHANNELS.get(topic)

@@ -17,7 +17,7 @@ from aeromanip.logs.writer import LogAttachment, LogWriter, run_metadata
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-TOPICS = (ch.STATE, ch.REFERENCE, ch.COMMAND, ch.COMMAND_APPLIED, ch.INTERNALS)
+TOPICS = (ch.STATE, ch.REFERENCE, ch.COMMAND, ch.COMMAND_APPLIED, ch.INTERNALS, ch.TRUTH)
 
 
 def bits(x: Any) -> Any:
@@ -120,7 +120,7 @@ def test_same_records_give_byte_identical_messages(tmp_path: Path) -> None:
         ra, rb = list(la.raw_messages()), list(lb.raw_messages())
         topics = {m.topic for m in ra}
     assert ra == rb
-    assert set(ch.REPLAY_TOPICS) | set(ch.FOXGLOVE_TOPICS) == topics
+    assert (set(ch.REPLAY_TOPICS) - set(ch.OPTIONAL_TOPICS)) | set(ch.FOXGLOVE_TOPICS) == topics
 
 
 def test_numpy_values_are_written_as_plain_numbers(tmp_path: Path) -> None:

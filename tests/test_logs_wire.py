@@ -52,7 +52,7 @@ def test_packer_writes_what_the_protobuf_library_serializes(topic: str, data: st
 
 
 def test_fixed_channels_are_packed_and_the_others_are_not() -> None:
-    assert set(wire.PACKERS) == {ch.STATE, ch.REFERENCE, ch.COMMAND, ch.COMMAND_APPLIED, ch.INTERNALS}
+    assert set(wire.PACKERS) == {ch.STATE, ch.REFERENCE, ch.COMMAND, ch.COMMAND_APPLIED, ch.INTERNALS, ch.TRUTH}
     with pytest.raises(ValueError, match="not a fixed-layout channel"):
         wire.packer(ch.CHANNELS[ch.EVENTS])
 
