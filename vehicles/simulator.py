@@ -38,10 +38,9 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from aeromanip.controller.heading import attitude_from, heading_of
 from aeromanip.controller.params import ParameterError, VehicleParams, require_positive
 from aeromanip.controller.types import Command, VehicleState
-from aeromanip.controller.vec3 import E3, ZERO, Vec3
+from aeromanip.controller.vec3 import ZERO, Vec3
 from aeromanip.vehicles.airframe import RigidAirframe
 from aeromanip.vehicles.dynamics import IDEAL, VehicleDynamics
 from aeromanip.vehicles.limits import CommandLimits, saturate
@@ -534,13 +533,11 @@ class SimulatedVehicle:
                                                 airframe.pack(s), h))
             self._tick()
             self._finish_step()
-            if self.touch_down():
-                self._specific_force = self._at_rest_force(g)
-            else:
-                s = self._s
-                ax, ay, az = (s[9] - v0x) / h, (s[10] - v0y) / h, (s[11] - v0z) / h + g
-                self._specific_force = (s[12] * ax + s[15] * ay + s[18] * az, s[13] * ax + s[16] * ay + s[19] * az,
-                                        s[14] * ax + s[17] * ay + s[20] * az)
+            self.touch_down()
+            s = self._s
+            ax, ay, az = (s[9] - v0x) / h, (s[10] - v0y) / h, (s[11] - v0z) / h + g
+            self._specific_force = (s[12] * ax + s[15] * ay + s[18] * az, s[13] * ax + s[16] * ay + s[19] * az,
+                                    s[14] * ax + s[17] * ay + s[20] * az)
             self._record()
 
     def _at_rest_force(self, gravity: float) -> Vec3:
@@ -551,29 +548,27 @@ class SimulatedVehicle:
     def touch_down(self) -> bool:
         """Ground contact of :meth:`advance_motors`: when the quadrotor, moving down, reaches the
         launch stand (within its radius) or the link tip reaches the pad or ground under it, the
-        vehicle comes to rest there, level at its heading with the link hanging down, its
-        velocities and body rate zero (the landing gear settles; the speed at contact is kept in
-        :attr:`touchdowns`). True when it touched down in this step."""
+        vehicle comes to rest on it: raised onto the surface as it is (its attitude does not jump,
+        which an IMU could not follow), its velocities and body rate zero (an impact, which the
+        accelerometer measures; the speed at contact is kept in :attr:`touchdowns`). True when it
+        touched down in this step."""
         s = self._s
         if self.resting or s[11] > 0.0:
             return False
-        world = self.world
-        stand = world.stand
-        length = self._plant.vehicle.link_length
-        rest_z = None
+        stand = self.world.stand
+        lift = -math.inf  # how far the vehicle rises to stand on what it touched
         if (stand is not None and (s[6] - stand[0]) ** 2 + (s[7] - stand[1]) ** 2 <= STAND_RADIUS**2
                 and s[8] <= stand[2]):
-            rest_z = stand[2]
-        surface = surface_height(world, s[0], s[1])
+            lift = stand[2] - s[8]
+        surface = surface_height(self.world, s[0], s[1])
         if s[2] <= surface:
-            rest_z = max(rest_z if rest_z is not None else surface + length, surface + length)
-        if rest_z is None:
+            lift = max(lift, surface - s[2])
+        if lift == -math.inf:
             return False
-        speed = math.sqrt(s[9] ** 2 + s[10] ** 2 + s[11] ** 2)
-        self.touchdowns.append((self._t, speed))
-        heading = heading_of(((s[12], s[13], s[14]), (s[15], s[16], s[17]), (s[18], s[19], s[20])))
-        rest = rest_state((s[6], s[7], rest_z), E3, length)
-        self._s = state_to_list(VehicleState(rest.quad_pos, ZERO, rest.load_pos, ZERO, attitude_from(E3, heading)))
+        self.touchdowns.append((self._t, math.sqrt(s[9] ** 2 + s[10] ** 2 + s[11] ** 2)))
+        attitude = ((s[12], s[13], s[14]), (s[15], s[16], s[17]), (s[18], s[19], s[20]))
+        self._s = state_to_list(VehicleState((s[6], s[7], s[8] + lift), ZERO, (s[0], s[1], s[2] + lift), ZERO,
+                                             attitude))
         self.resting = True
         if self._airframe is not None:
             self._airframe.land()
