@@ -22,6 +22,7 @@ from aeromanip.logs.scene import Geofence, SceneMarker
 from aeromanip.logs.writer import LogAttachment, LogWriter, run_metadata
 from aeromanip.mission.events import MissionEvent
 from aeromanip.mission.mission_model import Mission
+from aeromanip.vehicles.bridge.physics import Truth
 
 
 def software_version() -> str:
@@ -37,6 +38,17 @@ def state_record(t: float, s: VehicleState) -> dict[str, Any]:
         "t": t, "quad_pos": s.quad_pos, "quad_vel": s.quad_vel, "load_pos": s.load_pos,
         "load_vel": s.load_vel, "attitude": (*a[0], *a[1], *a[2]), "thrust_dir": s.thrust_dir,
         "link_dir": s.link_dir, "link_rate": s.link_rate,
+    }
+
+
+def truth_record(t: float, truth: Truth) -> dict[str, Any]:
+    """The ``/vehicle/truth`` record of a simulated vehicle flown by an autopilot, at ``t``."""
+    s = truth.state
+    a = s.attitude
+    return {
+        "t": t, "quad_pos": s.quad_pos, "quad_vel": s.quad_vel, "load_pos": s.load_pos, "load_vel": s.load_vel,
+        "attitude": (*a[0], *a[1], *a[2]), "body_rate": truth.body_rate, "specific_force": truth.specific_force,
+        "thrust": sum(truth.rotor_thrusts), "load_mass": truth.load_mass, "resting": 1.0 if truth.resting else 0.0,
     }
 
 
@@ -162,6 +174,13 @@ class RunLog:
         q, p = state.quad_pos, ref.quad_pos[0]
         err = ((q[0] - p[0]) ** 2 + (q[1] - p[1]) ** 2 + (q[2] - p[2]) ** 2) ** 0.5
         w.write(ch.INTERNALS, t, internals_record(t, state, out, dist_est, controller_load_mass, err))
+
+    def on_truth(self, t: float, truth: Truth, estimate: VehicleState | None = None) -> None:
+        """The true state on ``/vehicle/truth`` and, when given, the estimate of the same instant on
+        ``/vehicle/state`` (an autopilot flying the simulator: the bridge's log), at ``t``."""
+        if estimate is not None:
+            self.writer.write(ch.STATE, t, state_record(t, estimate))
+        self.writer.write(ch.TRUTH, t, truth_record(t, truth))
 
     def on_event(self, event: MissionEvent) -> None:
         """An :data:`aeromanip.mission.events.EventSink`: the event on ``/mission/events``."""

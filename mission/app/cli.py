@@ -1,5 +1,5 @@
 """The ``aeromanip`` command line: ``run``, ``sim``, ``check``, ``example``, ``sim-vehicle``,
-``replay`` and ``bench``.
+``sitl-bridge``, ``replay`` and ``bench``.
 
 Every user error (a bad file or option, a refusal by the vehicle) is one line on stderr and exit
 code 2; a mission that fails or aborts exits with 1; a simulation that blows up the integrator
@@ -9,7 +9,6 @@ exits with 1.
 from __future__ import annotations
 
 import argparse
-import datetime
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
@@ -20,13 +19,15 @@ from aeromanip.logs.errors import LogError
 from aeromanip.logs.live import DEFAULT_HOST, DEFAULT_PORT, LiveView, LiveViewError
 from aeromanip.mission.app.bench import run_bench
 from aeromanip.mission.app.console import ProgressPrinter, print_mission_summary, print_table, write_json
+from aeromanip.mission.app.mission_args import default_log_path, mission_argument
 from aeromanip.mission.app.replay import add_replay_parser
+from aeromanip.mission.app.sitl_bridge import add_sitl_bridge_parser
 from aeromanip.mission.errors import UserError
 from aeromanip.mission.events import EventSink, MissionEvent
 from aeromanip.mission.loop import LoopHooks, RealTimePacer
 from aeromanip.mission.mavlink_cli import add_mavlink_arguments, add_sim_vehicle_parser
 from aeromanip.mission.mavlink_run import run_over_mavlink
-from aeromanip.mission.mission_file import example_names, example_path, example_text, load_mission
+from aeromanip.mission.mission_file import example_names, example_text, load_mission
 from aeromanip.mission.mission_model import Mission
 from aeromanip.mission.rates import physics_step_problem, torque_rate_problem
 from aeromanip.mission.run_log import RunLog, open_mission_live_view
@@ -125,26 +126,6 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.json:
         write_json(args.json, result)
     return 0
-
-
-def mission_argument(args: argparse.Namespace) -> tuple[Mission, Path]:
-    """The mission of ``MISSION.yaml`` or ``--example NAME``, and its file."""
-    if args.example is not None:
-        if args.mission is not None:
-            raise UserError("give a mission file or --example NAME, not both")
-        path = example_path(args.example)
-    elif args.mission is not None:
-        path = Path(args.mission)
-    else:
-        raise UserError("give a mission file (MISSION.yaml) or --example NAME")
-    return load_mission(path), path
-
-
-def default_log_path(mission_name: str) -> Path:
-    """``logs-out/<UTC time>-<mission>.mcap``."""
-    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-    safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in mission_name)
-    return Path("logs-out") / f"{stamp}-{safe}.mcap"
 
 
 def _live_error(message: str) -> None:
@@ -297,6 +278,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_example)
 
     add_sim_vehicle_parser(sub)
+    add_sitl_bridge_parser(sub)
     add_replay_parser(sub)
 
     p = sub.add_parser("bench", help="benchmark the controller, the simulator and the Fig. 2 run")

@@ -1,0 +1,32 @@
+"""The arguments ``run`` and ``sitl-bridge`` share: the mission (a file or ``--example NAME``) and
+the default log path."""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+from pathlib import Path
+
+from aeromanip.mission.errors import UserError
+from aeromanip.mission.mission_file import example_path, load_mission
+from aeromanip.mission.mission_model import Mission
+
+
+def mission_argument(args: argparse.Namespace) -> tuple[Mission, Path]:
+    """The mission of ``MISSION.yaml`` or ``--example NAME``, and its file."""
+    if args.example is not None:
+        if args.mission is not None:
+            raise UserError("give a mission file or --example NAME, not both")
+        path = example_path(args.example)
+    elif args.mission is not None:
+        path = Path(args.mission)
+    else:
+        raise UserError("give a mission file (MISSION.yaml) or --example NAME")
+    return load_mission(path), path
+
+
+def default_log_path(mission_name: str, suffix: str = "") -> Path:
+    """``logs-out/<UTC time>-<mission><suffix>.mcap``."""
+    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in mission_name + suffix)
+    return Path("logs-out") / f"{stamp}-{safe}.mcap"
