@@ -132,3 +132,33 @@ def test_thrust_normalisation_round_trip_and_clamp() -> None:
 def test_bad_calibration_is_refused(kwargs: dict) -> None:
     with pytest.raises(ValueError):
         mf.HoverCalibration(**kwargs)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_euler_angles_rebuild_the_ned_frd_rotation(seed: int) -> None:
+    """R_ned_frd = Rz(yaw) Ry(pitch) Rx(roll) for the Z-Y-X angles of every attitude."""
+    for r in random_rotations(20, seed):
+        roll, pitch, yaw = mf.euler_ned_frd(as_tuple(r))
+        cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch), math.cos(yaw),
+                                  math.sin(yaw))
+        rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+        ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+        rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+        assert rz @ ry @ rx == pytest.approx(np.array(mf.attitude_enu_flu_to_ned_frd(as_tuple(r))), abs=1e-9)
+
+
+def test_level_heading_east_is_ned_yaw_90_degrees() -> None:
+    roll, pitch, yaw = mf.euler_ned_frd(((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)))
+    assert (roll, pitch, yaw) == pytest.approx((0.0, 0.0, math.pi / 2))
+
+
+def test_geodetic_round_trip_and_scale() -> None:
+    origin = mf.GeoOrigin(-35.363261, 149.165230, 584.0)
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        ned = tuple(rng.uniform(-300.0, 300.0, size=3))
+        lat, lon, alt = mf.ned_to_geodetic(origin, ned)
+        assert mf.geodetic_to_ned(origin, lat, lon, alt) == pytest.approx(ned, abs=1e-6)
+    lat, lon, alt = mf.ned_to_geodetic(origin, (1.0, 0.0, -2.0))
+    assert (lat - origin.latitude_deg) * math.pi / 180 * mf.EARTH_RADIUS_M == pytest.approx(1.0)
+    assert lon == origin.longitude_deg and alt == pytest.approx(586.0)

@@ -76,6 +76,9 @@ class HilStats:
     answer is held), answers stamped with another step's time."""
 
     steps: int = 0
+    first_answer_step: int | None = None
+    """The step at which PX4 first answered (it answers once it has booted; the lockstep waits
+    from then on)."""
     answers: int = 0
     timeouts: int = 0
     stale_answers: int = 0
@@ -96,7 +99,8 @@ class Px4HilServer:
                  answer_timeout_s: float = 0.5) -> None:
         self.physics = physics
         self.conn = conn
-        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        if conn.family in (socket.AF_INET, socket.AF_INET6):
+            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         h = physics.sim.physics_step
         self.substeps = round(hil_step / h)
         if self.substeps < 1 or abs(self.substeps * h - hil_step) > 1e-9:
@@ -208,6 +212,8 @@ class Px4HilServer:
                 self.armed = bool(msg.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
                 self.stats.answers += 1
                 self._last_answer_us = int(msg.time_usec)
+                if not self._answered_once:
+                    self.stats.first_answer_step = self.stats.steps
                 self._answered_once = True
 
     def _await_answer(self, t_us: int) -> None:
