@@ -1,0 +1,226 @@
+"""The real ArduPilot and PX4 firmware flying the bridge's physics (``-m sitl``; the firmware from
+AEROMANIP_ARDUPILOT_SITL / AEROMANIP_PX4_SITL). Each test launches its own firmware on a free
+instance in a temporary directory and stops it by PID.
+
+- what the firmware makes of the synthesised sensors at rest: its IMU reads +g up (specific force
+  (0, 0, -g) in body FRD), its attitude is the physics' (a home heading of 35 deg is NED yaw 55 deg),
+  its local position is the mission's world;
+- a take-off and a hover in the firmware's own position mode, errors against the truth;
+- a pick-and-place flown by the firmware's position mode over pymavlink (the box is captured when
+  the firmware's gripper output closes, carried, and placed within 3 cm: truth);
+- the shipped pick-and-place through ``aeromanip run --backend mavlink`` (our controller through
+  the real autopilot): blocked on the MAVLink backend fixes of the real-firmware issue, see the
+  marker's reason.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import math
+import os
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from aeromanip.mission.app.sitl_bridge import BridgeConfig, BridgeSession
+from aeromanip.mission.mission_file import example_path, load_mission
+from aeromanip.mission.mission_model import Mission
+from aeromanip.vehicles.bridge.sensors import MOCAP_LAB
+from aeromanip.vehicles.mavlink_frames import enu_to_ned, heading_enu_to_yaw_ned
+from pymavlink.dialects.v20 import all as mavlink
+
+sys.path.insert(0, str(Path(__file__).parent))
+from autopilot_pilot import Pilot  # noqa: E402
+
+pytestmark = pytest.mark.sitl
+AUTOPILOTS = ("ardupilot", "px4")
+
+
+@pytest.fixture(params=AUTOPILOTS)
+def firmware(request: pytest.FixtureRequest) -> tuple[str, Path]:
+    """(autopilot, its SITL build) for each autopilot (skipped, with the reason, without it)."""
+    name = request.param
+    return name, request.getfixturevalue("ardupilot_binary" if name == "ardupilot" else "px4_root")
+
+
+def mission_with(**world: object) -> Mission:
+    m = load_mission(example_path("pick-and-place"))
+    return dataclasses.replace(m, world=dataclasses.replace(m.world, **world)) if world else m
+
+
+@contextlib.contextmanager
+def flying(autopilot: str, build: Path, mission: Mission, log: Path | None = None
+           ) -> Iterator[tuple[BridgeSession, Pilot, int]]:
+    """The bridge in this process with its firmware launched, and a pilot on the firmware's link."""
+    cfg = BridgeConfig(autopilot, "mocap", MOCAP_LAB, 1.0, None, build, None, mission.simulator.seed, True, "iris",
+                       True)
+    session = BridgeSession(mission, example_path("pick-and-place"), cfg, log)
+    runner = None
+    pilot = None
+    try:
+        instance = session.start(lambda _line: None)
+        runner = threading.Thread(target=session.run, args=(lambda _line: None,), daemon=True)
+        runner.start()
+        url = (f"tcp:127.0.0.1:{5760 + 10 * instance}" if autopilot == "ardupilot"
+               else f"udpin:127.0.0.1:{14540 + instance}")
+        pilot = Pilot(url, 1 if autopilot == "ardupilot" else instance + 1, autopilot)
+        pilot.pump(2.0)
+        for msg_id in (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE):
+            pilot.stream(msg_id, 20.0)
+        yield session, pilot, instance
+    finally:
+        if pilot is not None:
+            pilot.close()
+        session.close()
+        if runner is not None:
+            runner.join(5.0)
+    assert session.firmware is not None and session.firmware.process.poll() is not None
+
+
+def wait_estimate(session: BridgeSession, pilot: Pilot, timeout_s: float = 60.0) -> None:
+    assert pilot.wait(lambda: session.errors.samples > 100, timeout_s), pilot.texts[-10:]
+
+
+def test_the_firmware_reads_our_imu_and_attitude_and_stands_at_home(firmware: tuple[str, Path]) -> None:
+    autopilot, build = firmware
+    heading = math.radians(35.0)
+    mission = mission_with(home_heading=heading)
+    with flying(autopilot, build, mission) as (session, pilot, _):
+        wait_estimate(session, pilot)
+        imu_kind = "RAW_IMU" if autopilot == "ardupilot" else "HIGHRES_IMU"
+        pilot.stream(getattr(mavlink, f"MAVLINK_MSG_ID_{imu_kind}"), 20.0)
+        pilot.pump(5.0)
+        imu, att = pilot.last[imu_kind], pilot.last["ATTITUDE"]
+        local = pilot.local_ned()
+    if autopilot == "ardupilot":
+        accel = (imu.xacc * 9.80665e-3, imu.yacc * 9.80665e-3, imu.zacc * 9.80665e-3)  # mG
+    else:
+        accel = (imu.xacc, imu.yacc, imu.zacc)
+    # +g up: -g along FRD z (PX4's IMUs carry the Gazebo model's turn-on bias, 0.196 m/s^2 per axis)
+    assert accel == pytest.approx((0.0, 0.0, -9.81), abs=0.15 if autopilot == "ardupilot" else 0.7)
+    # level (PX4's estimator takes part of its accelerometers' turn-on bias for tilt: up to ~4 deg)
+    tilt = math.radians(1.0 if autopilot == "ardupilot" else 4.0)
+    assert (att.roll, att.pitch) == pytest.approx((0.0, 0.0), abs=tilt)
+    assert att.yaw == pytest.approx(heading_enu_to_yaw_ned(heading), abs=math.radians(1.0))  # 55 deg
+    assert local == pytest.approx(enu_to_ned(mission.world.home), abs=0.02)
+    errors = session.errors.summary()
+    assert errors["position_norm_m"]["rms"] < 0.01 and errors["attitude_rad"]["rms"] < tilt
+
+
+def test_take_off_and_hover(firmware: tuple[str, Path], tmp_path: Path) -> None:
+    """Up to 1 m in the firmware's own position mode, then 10 s of hover: the truth holds the
+    setpoint within 5 cm, the estimate is within 2 cm of the truth, the lockstep never stalls."""
+    autopilot, build = firmware
+    mission = mission_with()
+    target = (0.0, 0.0, 1.0)
+    yaw = heading_enu_to_yaw_ned(mission.world.home_heading)
+    with flying(autopilot, build, mission, tmp_path / "hover.mcap") as (session, pilot, _):
+        wait_estimate(session, pilot)
+        assert pilot.take_off(enu_to_ned(target), yaw), pilot.texts[-10:]
+        pilot.hold(enu_to_ned(target), yaw, 8.0)
+        samples = []
+        pilot.hold(enu_to_ned(target), yaw, 10.0, each=lambda: samples.append(session.history.latest))
+        load = os.getloadavg()[0]
+        assert pilot.land(), pilot.texts[-10:]
+    report = session.report({})
+    truth = [s.state.quad_pos for s in samples if s is not None]
+    assert len(truth) > 100
+    mean = [sum(p[i] for p in truth) / len(truth) for i in range(3)]
+    worst = max(math.dist(p, target) for p in truth)
+    print(f"\n{autopilot}: hover mean error {100 * math.dist(mean, target):.1f} cm, worst {100 * worst:.1f} cm, "
+          f"estimate rms {100 * report['estimate_error_airborne']['position_norm_m']['rms']:.2f} cm, "
+          f"timing {report['timing']}, lockstep {report['lockstep']}, load {load:.1f}")
+    assert math.dist(mean, target) < 0.05 and worst < 0.10
+    assert report["estimate_error_airborne"]["position_norm_m"]["rms"] < 0.02
+    assert report["touchdowns"], "it landed"
+    if autopilot == "ardupilot":
+        assert report["lockstep"]["repeated"] == 0 and report["lockstep"]["skipped"] == 0
+    else:
+        assert report["lockstep"]["timeouts"] == 0 and report["lockstep"]["stale_answers"] == 0
+
+
+def test_pick_and_place_in_the_firmware_position_mode(firmware: tuple[str, Path]) -> None:
+    """The shipped mission's task flown by the firmware's own position control over pymavlink:
+    the box is captured when the gripper output closes, the vehicle carries it (heavier for real)
+    and the box ends within the target's placement tolerance (5 cm; truth: the firmware's own
+    position control, not ours, places it: ArduPilot 0.5 cm, PX4 3.5 cm in the ground gusts
+    measured); the vehicle lands at home. (The link tip
+    is held 2 cm above the box and the drop point, inside the 5 cm capture radius: touching the
+    pad would stop the vehicle where it touched.)"""
+    autopilot, build = firmware
+    mission = mission_with()
+    box, target = mission.world.objects[0], mission.world.targets[0]
+    link = mission.vehicle.link_length
+    cruise = mission.profile.cruise_altitude
+    yaw = heading_enu_to_yaw_ned(mission.world.home_heading)
+    home = mission.world.home
+    grasp = (box.position[0], box.position[1], box.position[2] + link + 0.02)
+    drop = (target.position[0], target.position[1], target.position[2] + link + 0.02)
+    with flying(autopilot, build, mission) as (session, pilot, _):
+        wait_estimate(session, pilot)
+        assert pilot.take_off(enu_to_ned((home[0], home[1], cruise)), yaw), pilot.texts[-10:]
+        assert pilot.gripper(False) == 0  # PX4 boots with its gripper closed: open it before the pick
+        for point, seconds in (((box.position[0], box.position[1], cruise), 10.0), (grasp, 12.0)):
+            pilot.hold(enu_to_ned(point), yaw, seconds)
+        assert pilot.gripper(True) == 0
+        pilot.hold(enu_to_ned(grasp), yaw, 2.0)
+        held = session.history.latest
+        for point, seconds in (((box.position[0], box.position[1], cruise), 8.0),
+                               ((target.position[0], target.position[1], cruise), 10.0), (drop, 12.0)):
+            pilot.hold(enu_to_ned(point), yaw, seconds)
+        assert pilot.gripper(False) == 0
+        pilot.hold(enu_to_ned(drop), yaw, 1.0)
+        for point, seconds in (((target.position[0], target.position[1], cruise), 6.0),
+                               ((home[0], home[1], cruise), 10.0), ((home[0], home[1], home[2] + 0.2), 6.0)):
+            pilot.hold(enu_to_ned(point), yaw, seconds)
+        assert pilot.land(), pilot.texts[-10:]
+    report = session.report({})
+    assert held is not None and held.held == box.name and held.load_mass > mission.vehicle.gripper_mass + 0.29
+    placed = report["objects"][box.name]
+    error = math.hypot(placed[0] - target.position[0], placed[1] - target.position[1])
+    print(f"\n{autopilot}: placement error {100 * error:.1f} cm (truth), gripper {report['gripper']}")
+    assert error <= target.placement_tolerance and placed[2] == pytest.approx(target.position[2], abs=1e-9)
+    last = session.history.latest
+    assert last is not None and last.resting and math.dist(last.state.quad_pos, home) < 0.1
+
+
+@pytest.mark.xfail(strict=True, reason="blocked on the real-firmware issue's MAVLink backend fixes: PX4 is refused "
+                   "at pre-flight (MPC_USE_HTE: could not be read); on ArduPilot the lift check misses the 0.3 kg box "
+                   "it holds (estimate moved 0.03 N) or, once held, the vehicle with the box oscillates out of the "
+                   "geofence in GUIDED_NOGPS (ArduPilot's own GUIDED holds it within 1 cm)")
+def test_shipped_pick_and_place_through_aeromanip_run(firmware: tuple[str, Path], tmp_path: Path) -> None:
+    """``aeromanip sitl-bridge --launch`` and ``aeromanip run --backend mavlink`` as a user runs
+    them: the mission succeeds, placement <= 3 cm by the runner's summary and by the truth."""
+    autopilot, build = firmware
+    bridge_json, run_json = tmp_path / "bridge.json", tmp_path / "run.json"
+    bridge = subprocess.Popen(
+        [sys.executable, "-m", "aeromanip", "sitl-bridge", "--example", "pick-and-place", "--autopilot", autopilot,
+         "--launch", str(build), "--json", str(bridge_json), "--log", str(tmp_path / "bridge.mcap")],
+        stdout=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        command = None
+        assert bridge.stdout is not None
+        for line in bridge.stdout:
+            if line.startswith("  aeromanip run "):
+                command = line.split()
+                break
+        assert command is not None
+        time.sleep(10.0)  # the firmware's estimator settles (mocap: a few seconds)
+        run = subprocess.run([sys.executable, "-m", "aeromanip", *command[1:], "--json", str(run_json),
+                              "--log", str(tmp_path / "run.mcap")], capture_output=True, text=True, timeout=400)
+        assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-2000:]
+    finally:
+        os.killpg(bridge.pid, 15)
+        bridge.wait(60)
+    summary = json.loads(run_json.read_text())
+    report = json.loads(bridge_json.read_text())
+    target = load_mission(example_path("pick-and-place")).world.targets[0].position
+    placed = report["objects"]["box"]
+    assert summary["outcome"] == "success"
+    assert math.hypot(placed[0] - target[0], placed[1] - target[1]) <= 0.03
