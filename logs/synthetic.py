@@ -153,8 +153,10 @@ def mission_events(duration_s: float) -> list[tuple[float, dict[str, Any]]]:
 
 
 def write_synthetic_log(path: str | os.PathLike[str], *, duration_s: float = 20.0, rate_hz: float = 200.0,
-                        applied: bool = True, summary: bool = True, **writer_options: Any) -> SyntheticRun:
-    """Writes a synthetic run of ``duration_s`` at ``rate_hz`` control ticks to ``path``."""
+                        applied: bool = True, summary: bool = True, truth: bool = False,
+                        **writer_options: Any) -> SyntheticRun:
+    """Writes a synthetic run of ``duration_s`` at ``rate_hz`` control ticks to ``path`` (with
+    ``truth``, the truth of which its state is an estimate too)."""
     n = int(round(duration_s * rate_hz))
     events = mission_events(duration_s)
     metadata = run_metadata(version="synthetic", backend="synthetic", seed=0, mission="synthetic",
@@ -168,6 +170,7 @@ def write_synthetic_log(path: str | os.PathLike[str], *, duration_s: float = 20.
     mass, k = 0.0, 0
     peak = 0.0
     topics = [ch.STATE, ch.REFERENCE, ch.COMMAND] + ([ch.COMMAND_APPLIED] if applied else []) + [ch.INTERNALS]
+    topics += [ch.TRUTH] if truth else []
     for i in range(n + 1):
         t = i / rate_hz
         while k < len(events) and events[k][0] <= t:

@@ -5,15 +5,18 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import warnings
 from pathlib import Path
 
+import numpy as np
 import pytest
 from aeromanip.logs import channels as ch
 from aeromanip.logs.reader import LogReader
 from aeromanip.logs.synthetic import write_synthetic_log
 from aeromanip.logs.writer import LogWriter
 from aeromanip.mission.app.cli import main
+from aeromanip.mission.app.log_plots import estimate_errors, load_series
 
 PNGS = ["path_3d.png", "position_error.png", "link_error.png", "commands.png", "disturbance.png", "mass.png"]
 
@@ -59,6 +62,32 @@ def test_plot_writes_the_pngs(log: tuple[Path, dict], tmp_path: Path, capsys: py
         data = (out / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000, name
     assert capsys.readouterr().out.split() == [str(out / n) for n in PNGS]
+
+
+def test_plot_shows_the_estimate_error_against_the_truth_of_the_same_log_or_another(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A bridge's log has the truth next to the state; a run's log takes it from the bridge's
+    (``--truth``): either way estimate_error.png is drawn, from errors that are the state minus the
+    truth at the same instants (the synthetic truth is off by known amounts)."""
+    both, run_only = tmp_path / "bridge.mcap", tmp_path / "run.mcap"
+    write_synthetic_log(both, duration_s=6.0, rate_hz=100.0, truth=True)
+    write_synthetic_log(run_only, duration_s=6.0, rate_hz=100.0)
+    for argv in (["plot", str(both), "--out", str(tmp_path / "a")],
+                 ["plot", str(run_only), "--out", str(tmp_path / "b"), "--truth", str(both)]):
+        assert run(argv) == 0
+        assert (Path(argv[3]) / "estimate_error.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    capsys.readouterr()
+    with LogReader(both) as log:
+        s = load_series(log, [ch.STATE, ch.TRUTH])
+    found = estimate_errors(s[ch.STATE], s[ch.TRUTH])
+    assert found is not None
+    t, e = found
+    expected = np.stack([0.004 * np.sin(0.3 * t), np.full_like(t, -0.003), np.full_like(t, 0.002)], axis=1)
+    assert np.allclose(e["position"], expected, atol=1e-12)
+    assert np.allclose(e["velocity"], 0.01 * np.abs(np.cos(0.3 * t)), atol=1e-12)
+    assert np.allclose(e["attitude"], 0.0, atol=1e-6) and math.isclose(t[0], 0.0)
+    assert run(["plot", str(run_only), "--out", str(tmp_path / "c"), "--truth", str(run_only)]) == 2
+    assert "no /vehicle/truth channel" in capsys.readouterr().err
 
 
 def test_export_writes_csvs(log: tuple[Path, dict], tmp_path: Path) -> None:

@@ -5,7 +5,11 @@
 - ``link_error.png``: 1 - n.n_d and |w_err|;
 - ``commands.png``: thrust, angular-velocity and torque commands (and as applied, when logged);
 - ``disturbance.png``: the thrust-disturbance estimate b_hat and its rate;
-- ``mass.png``: the load mass the controller used, with the mass switches.
+- ``mass.png``: the load mass the controller used, with the mass switches;
+- ``estimate_error.png`` (with a truth: the log's ``/vehicle/truth``, or another log's, e.g. the
+  ``sitl-bridge`` log of the flight a ``run`` log flew): the state the controller saw minus the
+  truth at the same instant (the firmware's clock is both logs' clock), position per axis [cm],
+  velocity [cm/s] and attitude [deg]; the true path is drawn in ``path_3d.png`` too.
 """
 
 from __future__ import annotations
@@ -101,8 +105,29 @@ def _mark_points(log: LogReader, report: RunReport, state: Series) -> list[tuple
     return points
 
 
-def write_plots(log: LogReader, out_dir: str | os.PathLike[str]) -> list[Path]:
-    """Writes the PNGs into ``out_dir`` (created if needed); returns their paths."""
+def estimate_errors(state: Series, truth: Series) -> tuple[np.ndarray, dict[str, np.ndarray]] | None:
+    """At the state's instants within the truth's span: (t, {"position": (N, 3) [m], "velocity": (N,)
+    [m/s], "attitude": (N,) [rad]}), the state minus the truth (position and velocity interpolated,
+    the attitude of the nearest truth sample); None when they do not overlap."""
+    if len(state) == 0 or len(truth) < 2:
+        return None
+    keep = (state.t >= truth.t[0]) & (state.t <= truth.t[-1])
+    if not keep.any():
+        return None
+    t = state.t[keep]
+    pos = np.stack([np.interp(t, truth.t, truth.fields["quad_pos"][:, k]) for k in range(3)], axis=1)
+    vel = np.stack([np.interp(t, truth.t, truth.fields["quad_vel"][:, k]) for k in range(3)], axis=1)
+    nearest = np.clip(np.searchsorted(truth.t, t), 0, len(truth) - 1)
+    r_true = truth.fields["attitude"][nearest].reshape(-1, 3, 3)
+    r_est = state.fields["attitude"][keep].reshape(-1, 3, 3)
+    cos = np.clip((np.einsum("nij,nij->n", r_true, r_est) - 1.0) / 2.0, -1.0, 1.0)
+    return t, {"position": state.fields["quad_pos"][keep] - pos,
+               "velocity": np.linalg.norm(state.fields["quad_vel"][keep] - vel, axis=1), "attitude": np.arccos(cos)}
+
+
+def write_plots(log: LogReader, out_dir: str | os.PathLike[str], truth_log: LogReader | None = None) -> list[Path]:
+    """Writes the PNGs into ``out_dir`` (created if needed); returns their paths. The truth comes
+    from ``truth_log`` when given, else from the log's own ``/vehicle/truth`` if it has one."""
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -114,6 +139,8 @@ def write_plots(log: LogReader, out_dir: str | os.PathLike[str]) -> list[Path]:
     empty = Series(np.empty(0), {})
     state, ref, cmd, internals = (s.get(t, empty) for t in (ch.STATE, ch.REFERENCE, ch.COMMAND, ch.INTERNALS))
     applied = s.get(ch.COMMAND_APPLIED, empty)
+    source = truth_log if truth_log is not None else log
+    truth = load_series(source, [ch.TRUTH])[ch.TRUTH] if ch.TRUTH in source.topics else empty
     title = f"{report.run_info.get('mission', log.path.name)} ({report.run_info.get('backend', '?')})"
     files: list[Path] = []
 
@@ -138,6 +165,9 @@ def write_plots(log: LogReader, out_dir: str | os.PathLike[str]) -> list[Path]:
     if len(ref):
         r = ref.fields["quad_pos"]
         ax.plot(r[:, 0], r[:, 1], r[:, 2], color="tab:green", lw=1.0, ls="--", label="reference P*")
+    if len(truth):
+        q = truth.fields["quad_pos"]
+        ax.plot(q[:, 0], q[:, 1], q[:, 2], color="black", lw=0.8, ls=":", label="quadrotor P (truth)")
     styles = {"pick": ("tab:purple", "^"), "drop": ("tab:cyan", "v")}
     for kind, label, pos in _mark_points(log, report, state):
         c, m = styles.get(kind, ("gray", "o"))
@@ -197,6 +227,24 @@ def write_plots(log: LogReader, out_dir: str | os.PathLike[str]) -> list[Path]:
 
     time_panels("disturbance.png", [("dist_est", "disturbance estimate b_hat [N]", "tab:blue"),
                                     ("dist_est_rate", "b_hat' [N/s]", "tab:orange")])
+
+    errors = estimate_errors(state, truth)
+    if errors is not None:
+        t, e = errors
+        fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(9, 7), sharex=True, layout="constrained")
+        for a in (a1, a2, a3):
+            _shade_phases(a, report, label=a is a1)
+        for k, axis in enumerate("xyz"):
+            a1.plot(t, 100.0 * e["position"][:, k], color=("tab:red", "tab:green", "tab:blue")[k], lw=0.9,
+                    label=f"{axis}: rms {100.0 * np.sqrt(np.mean(e['position'][:, k] ** 2)):.2f} cm")
+        a2.plot(t, 100.0 * e["velocity"], color="tab:purple", lw=0.9)
+        a3.plot(t, np.degrees(e["attitude"]), color="tab:orange", lw=0.9)
+        a2.set_ylabel("|velocity| [cm/s]")
+        a3.set_ylabel("attitude [deg]")
+        a3.set_xlabel("t [s]")
+        a1.set_ylabel("state - truth: position [cm]")
+        _legend(a1, loc="upper right", fontsize=7, ncol=3)
+        save(fig, "estimate_error.png")
 
     # mass parameter
     fig, ax = plt.subplots(figsize=(9, 3.5), layout="constrained")

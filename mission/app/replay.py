@@ -65,7 +65,13 @@ def cmd_replay_plot(args: argparse.Namespace) -> int:
     from aeromanip.mission.app.log_plots import write_plots  # matplotlib: heavy, only for plots
 
     with LogReader(args.log) as log:
-        files = write_plots(log, args.out)
+        if args.truth is None:
+            files = write_plots(log, args.out)
+        else:
+            with LogReader(args.truth) as truth:
+                if ch.TRUTH not in truth.topics:
+                    raise UserError(f"{args.truth}: no {ch.TRUTH} channel (expected the log of aeromanip sitl-bridge)")
+                files = write_plots(log, args.out, truth)
     for f in files:
         print(f)
     return 0
@@ -128,6 +134,8 @@ def add_replay_parser(subparsers: Any) -> Any:
     p = sub.add_parser("plot", help="PNG plots of the path, errors, commands, estimate and mass")
     p.add_argument("log", metavar="LOG", help="an aeromanip MCAP log")
     p.add_argument("--out", required=True, metavar="DIR", help="directory for the PNGs (created if needed)")
+    p.add_argument("--truth", metavar="BRIDGE.mcap",
+                   help="the flight's truth from another log (aeromanip sitl-bridge's): plots the estimate's error")
     p.set_defaults(func=cmd_replay_plot)
 
     p = sub.add_parser("export", help="tidy CSV, one file per channel")
