@@ -6,7 +6,7 @@ Everything is checked before anything runs; the first problem found is raised as
 ("The mission file") and by the shipped examples (:func:`example_names`), which
 ``aeromanip example NAME`` prints.
 
-Units: SI (m, kg, s, N, rad); world frame z up, the ground at z = 0.
+Units: SI (m, kg, s, N, rad); world frame z up, the ground at z = world.ground_z (default 0).
 """
 
 from __future__ import annotations
@@ -35,7 +35,15 @@ from aeromanip.mission.mission_model import (
     point_above,
 )
 from aeromanip.mission.rates import physics_step_problem, torque_rate_problem
-from aeromanip.mission.yaml_source import Document, FileError, Section, file_keys, load_file, parse_text
+from aeromanip.mission.yaml_source import (
+    Document,
+    FileError,
+    Section,
+    file_keys,
+    load_file,
+    parse_text,
+    shipped_names,
+)
 from aeromanip.vehicles.dynamics import dynamics_from_mapping
 
 __all__ = [
@@ -47,6 +55,7 @@ __all__ = [
     "example_text",
     "load_example",
     "load_mission",
+    "mission_from_document",
     "parse_mission",
 ]
 
@@ -65,17 +74,17 @@ def load_mission(path: str | Path) -> Mission:
     Raises :class:`FileError` (one-line message) on an unreadable file, invalid YAML or any
     invalid content.
     """
-    return _build(load_file(path))
+    return mission_from_document(load_file(path))
 
 
 def parse_mission(text: str, path: str = "<mission>") -> Mission:
     """Validate and build the mission in YAML ``text``; ``path`` names it in messages."""
-    return _build(parse_text(text, path))
+    return mission_from_document(parse_text(text, path))
 
 
 def example_names() -> list[str]:
     """Names of the shipped example missions, sorted (``pick-and-place``, ``two-objects``)."""
-    return sorted(p.stem for p in EXAMPLES_DIR.glob("*.yaml"))
+    return shipped_names(EXAMPLES_DIR)
 
 
 def example_path(name: str) -> Path:
@@ -156,12 +165,15 @@ def _world(root: Section, vehicle: VehicleSpec) -> WorldSpec:
 
     if not fence.contains(home):
         raise sec.error("home", f"expected a point inside {_fence_text(fence)}, got {_fmt(home)}")
+    ground = values["ground_z"]
     tip = point_above(home, -vehicle.link_length, E3)
-    if tip[2] <= 0.0:
+    if tip[2] <= ground:
+        need = (f"the link length {vehicle.link_length:g} m" if ground == 0.0 else
+                f"world.ground_z + the link length ({ground + vehicle.link_length:g} m)")
         raise sec.error(
             "home",
             f"expected the link tip at home (home - L e3, z = {tip[2]:.6g} m) above the ground: "
-            f"home z must exceed the link length {vehicle.link_length:g} m, got {home[2]:g}",
+            f"home z must exceed {need}, got {home[2]:g}",
         )
     if not fence.contains(tip):
         raise sec.error("home", f"expected the link tip at home ({_fmt(tip)}) inside {_fence_text(fence)}")
@@ -177,7 +189,7 @@ def _world(root: Section, vehicle: VehicleSpec) -> WorldSpec:
         seen[name] = i
         obj = ObjectSpec(name=name, **osec.read(ObjectSpec))
         osec.finish()
-        _check_placed(osec, obj.position, fence, "object's grasp point")
+        _check_placed(osec, obj.position, fence, ground, "object's grasp point")
         objects.append(obj)
 
     targets: list[TargetSpec] = []
@@ -191,15 +203,16 @@ def _world(root: Section, vehicle: VehicleSpec) -> WorldSpec:
         seen[name] = i
         target = TargetSpec(name=name, **tsec.read(TargetSpec))
         tsec.finish()
-        _check_placed(tsec, target.position, fence, "target")
+        _check_placed(tsec, target.position, fence, ground, "target")
         targets.append(target)
     sec.finish()
     return WorldSpec(**values, geofence=fence, objects=tuple(objects), targets=tuple(targets))
 
 
-def _check_placed(sec: Section, position: Vec3, fence: Geofence, what: str) -> None:
-    if position[2] < 0.0:
-        raise sec.error("position", f"expected the {what} on or above the ground (z >= 0), got {_fmt(position)}")
+def _check_placed(sec: Section, position: Vec3, fence: Geofence, ground: float, what: str) -> None:
+    if position[2] < ground:
+        raise sec.error("position", f"expected the {what} on or above the ground (z >= {ground:g}), got "
+                                    f"{_fmt(position)}")
     if not fence.contains(position):
         raise sec.error("position", f"expected the {what} inside {_fence_text(fence)}, got {_fmt(position)}")
 
@@ -393,9 +406,17 @@ def _safety(root: Section) -> SafetySpec:
     return safety
 
 
-def _build(doc: Document) -> Mission:
+SWEEP_KEY = "sweep"
+"""The mission file's optional ``sweep:`` section: a Monte Carlo sweep's perturbations, read by
+:mod:`aeromanip.mission.sweep_file` (the mission itself ignores it)."""
+
+
+def mission_from_document(doc: Document) -> Mission:
+    """Validate and build the mission in a parsed document (its ``sweep:`` section, if any, is
+    left to :func:`aeromanip.mission.sweep_file.sweep_from_document`)."""
     root = doc.root()
-    root.only(file_keys(Mission, exclude=("source",)))
+    root.only((*file_keys(Mission, exclude=("source",)), SWEEP_KEY))
+    root.raw(SWEEP_KEY, None)
     name = _name(root, "mission")
     vehicle = _vehicle(root)
     world = _world(root, vehicle)

@@ -19,7 +19,7 @@ from aeromanip.vehicles.bridge.physics import BridgePhysics, GripperOutput
 from aeromanip.vehicles.bridge.sensors import IMU_GAZEBO_IRIS, ImuSynth, MocapParams, MocapSynth
 from aeromanip.vehicles.bridge.thrust_curve import ThrustCurve, hover_fraction
 from aeromanip.vehicles.dynamics import load_preset
-from aeromanip.vehicles.mavlink_frames import euler_ned_frd, flu_to_frd
+from aeromanip.vehicles.mavlink.frames import euler_ned_frd, flu_to_frd
 from aeromanip.vehicles.simulator import PlantParams, SimulatedVehicle
 from hypothesis import given, settings
 from hypothesis import strategies as st

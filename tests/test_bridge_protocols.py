@@ -30,7 +30,7 @@ from aeromanip.vehicles.bridge.px4_hil import Px4HilServer
 from aeromanip.vehicles.bridge.sensors import IMU_PERFECT, MOCAP_LAB, ZURICH_FIELD, MocapSynth
 from aeromanip.vehicles.bridge.thrust_curve import ThrustCurve, hover_fraction
 from aeromanip.vehicles.dynamics import load_preset
-from aeromanip.vehicles.mavlink_frames import GeoOrigin
+from aeromanip.vehicles.mavlink.frames import GeoOrigin
 from aeromanip.vehicles.motors import rotor_layout, torque_arms
 from pymavlink.dialects.v20 import all as mavlink
 

@@ -32,7 +32,7 @@ from aeromanip.mission.app.sitl_bridge import BridgeConfig, BridgeSession
 from aeromanip.mission.mission_file import example_path, load_mission
 from aeromanip.mission.mission_model import Mission
 from aeromanip.vehicles.bridge.sensors import MOCAP_LAB
-from aeromanip.vehicles.mavlink_frames import enu_to_ned, heading_enu_to_yaw_ned
+from aeromanip.vehicles.mavlink.frames import enu_to_ned, heading_enu_to_yaw_ned
 from pymavlink.dialects.v20 import all as mavlink
 
 sys.path.insert(0, str(Path(__file__).parent))

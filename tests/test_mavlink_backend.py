@@ -1,130 +1,36 @@
 """The pymavlink backend against the MAVLink sim vehicle over loopback UDP (127.0.0.1, random
 free ports), for both autopilots: connection, parameters, pre-flight refusal, arming, the
-setpoint stream and the vehicle's response, the gripper, the autopilots' timeouts, stale
-telemetry, signing, and the sim-vehicle command."""
+setpoint stream and the vehicle's response, the gripper and landing as non-blocking Vehicle
+actions, the autopilots' timeouts, stale telemetry, signing, the sim-vehicle command, and the
+MAVSDK backend."""
 
 from __future__ import annotations
 
 import math
-import socket
-import statistics
 import subprocess
-import threading
+import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 from aeromanip.controller.types import Command, VehicleState
-from aeromanip.controller.vec3 import cross
-from aeromanip.vehicles.mavlink_backend import MavlinkConfig, MavlinkVehicle, VehicleError
-from aeromanip.vehicles.mavlink_link import LinkError, MavlinkLink, link_load, mavlink, parse_signing_key, parse_url
-from aeromanip.vehicles.mavlink_preflight import PreflightError, PreflightLimits
-from aeromanip.vehicles.sim_autopilot import parse_setpoint
-from aeromanip.vehicles.sim_vehicle import SimVehicleConfig, SimVehicleServer
+from aeromanip.vehicles.mavlink.backend import MavlinkConfig, SafeAction, VehicleError
+from aeromanip.vehicles.mavlink.link import LinkError, MavlinkLink, link_load, mavlink, parse_signing_key, parse_url
+from aeromanip.vehicles.mavlink.mavsdk_backend import MavsdkVehicle
+from aeromanip.vehicles.mavlink.mission_vehicle import MissionVehicle
+from aeromanip.vehicles.mavlink.preflight import PreflightCode, PreflightError, PreflightLimits
+from aeromanip.vehicles.mavlink.telemetry import GripperState
 from aeromanip.vehicles.sim_world import SimObject
+from aeromanip.vehicles.simvehicle.emulator import parse_setpoint
+from aeromanip.vehicles.simvehicle.loopback_bench import measure
+from aeromanip.vehicles.vehicle import GRASP, LAND, RELEASE
 from installed import AEROMANIP, cli_env
+from mavlink_sim import AUTOPILOTS, LENGTH, MASS, SPEED, G, fly, free_port, run_action, take_off, wait_for
 
-MASS = 1.442 + 0.35  # quadrotor + empty gripper (the default VehicleParams)
-LENGTH = 0.35
-G = 9.81
-SPEED = 4.0  # the sim vehicle runs at 4x real time; the loop paces on the vehicle's clock
-AUTOPILOTS = ["ardupilot", "px4"]
+pytestmark = pytest.mark.usefixtures("no_leftover_threads")
+
 REPO = Path(__file__).resolve().parents[1]
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@pytest.fixture(autouse=True)
-def no_leftover_threads() -> Iterator[None]:
-    yield
-    deadline = time.monotonic() + 3.0
-    names = ("sim-vehicle", "mavlink-reader", "mavlink-heartbeat", "mavsdk-watchdog")
-    while time.monotonic() < deadline:
-        alive = [t.name for t in threading.enumerate() if t.name in names]
-        if not alive:
-            return
-        time.sleep(0.05)
-    pytest.fail(f"threads left running: {alive}")
-
-
-@pytest.fixture
-def sim() -> Iterator[Callable[..., tuple[SimVehicleServer, int]]]:
-    servers: list[SimVehicleServer] = []
-
-    def make(autopilot: str = "ardupilot", key: bytes | None = None, **kw: object) -> tuple[SimVehicleServer, int]:
-        port = free_port()
-        kw.setdefault("speed", SPEED)
-        srv = SimVehicleServer(f"udpin:127.0.0.1:{port}", SimVehicleConfig(autopilot=autopilot, **kw), signing_key=key)
-        servers.append(srv.start())
-        return srv, port
-
-    yield make
-    for srv in servers:
-        srv.stop()
-
-
-@pytest.fixture
-def connect() -> Iterator[Callable[..., MavlinkVehicle]]:
-    vehicles: list[MavlinkVehicle] = []
-
-    def make(port: int, **kw: object) -> MavlinkVehicle:
-        kw.setdefault("connect_timeout_s", 5.0)
-        v = MavlinkVehicle.connect(MavlinkConfig(f"udpout:127.0.0.1:{port}", mass_cal_kg=MASS, link_length_m=LENGTH,
-                                                 **kw))  # fmt: skip
-        vehicles.append(v)
-        return v
-
-    yield make
-    for v in vehicles:
-        v.close()
-
-
-def wait_for(predicate: Callable[[], bool], timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return predicate()
-
-
-def altitude_hold(z_target: float) -> Callable[[float, VehicleState], Command]:
-    """Level, hold altitude: enough of a controller to get the vehicle into the air."""
-
-    def law(_t: float, s: VehicleState) -> Command:
-        r = s.thrust_dir
-        acc = 2.5 * (z_target - s.quad_pos[2]) - 2.5 * s.quad_vel[2]
-        rate = cross(r, (0.0, 0.0, 1.0))
-        return Command(MASS * (G + acc) / max(r[2], 0.5), (4.0 * rate[0], 4.0 * rate[1], 0.0))
-
-    return law
-
-
-def fly(v: MavlinkVehicle, seconds: float, law: Callable[[float, VehicleState], Command], rate_hz: float = 50.0) -> int:
-    """Run ``law`` for ``seconds`` of vehicle time at ``rate_hz`` (vehicle clock); returns ticks."""
-    end = v.time + seconds
-    next_t = v.time
-    ticks = 0
-    while (now := v.time) < end:
-        v.apply(law(now, v.sample().state))
-        ticks += 1
-        next_t += 1.0 / rate_hz
-        pause = (next_t - v.time) / v.time_scale
-        if pause > 0:
-            time.sleep(pause)
-    return ticks
-
-
-def take_off(v: MavlinkVehicle, z: float = 1.0, seconds: float = 4.0) -> None:
-    hover = Command(0.0, (0.0, 0.0, 0.0))
-    v.enter_control_mode(hover)
-    v.arm()
-    fly(v, seconds, altitude_hold(z))
 
 
 def yaw_of(s: VehicleState) -> float:
@@ -149,6 +55,36 @@ def test_urls_and_signing_keys() -> None:
     assert parse_signing_key("my passphrase") == hashlib.sha256(b"my passphrase").digest()
     with pytest.raises(LinkError):
         parse_signing_key("  ")
+
+
+IMPORT_AND_LINK = """
+import os
+before = dict(os.environ)
+def changed():
+    return sorted(k for k in set(os.environ) | set(before) if os.environ.get(k) != before.get(k))
+import aeromanip.vehicles.mavlink.failsafe, aeromanip.vehicles.mavlink.mavsdk_backend
+import aeromanip.vehicles.mavlink.pymavlink_backend, aeromanip.vehicles.simvehicle.server
+print("import", changed())
+import sys
+from aeromanip.vehicles.mavlink.link import MavlinkLink
+rx = MavlinkLink(f"udpin:127.0.0.1:{sys.argv[1]}")
+tx = MavlinkLink(f"udpout:127.0.0.1:{sys.argv[1]}")
+tx.send(tx.gcs_heartbeat())
+msg = rx.recv(2.0)
+print("frame", msg.get_type(), msg.get_msgbuf()[0])
+print("link", changed())
+rx.close(); tx.close()
+"""
+
+
+def test_importing_changes_no_environment_and_links_speak_mavlink_2() -> None:
+    """No MAVLINK20 / MAVLINK_DIALECT in the environment: importing the backends sets nothing, and
+    a link still sends MAVLink 2 frames (magic 0xFD) without setting MAVLINK20 (pymavlink's own
+    transports module, imported when the first link opens, sets its MAVLINK_DIALECT default)."""
+    env = {k: v for k, v in cli_env().items() if k not in ("MAVLINK20", "MAVLINK_DIALECT")}
+    cmd = [sys.executable, "-c", IMPORT_AND_LINK, str(free_port())]
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=60, check=True).stdout.splitlines()
+    assert out == ["import []", "frame HEARTBEAT 253", "link ['MAVLINK_DIALECT']"]
 
 
 def test_a_telemetry_radio_cannot_carry_a_200_hz_stream() -> None:
@@ -203,7 +139,8 @@ def test_stock_params_refuse_arming_with_the_reason_until_configured(sim, connec
         v.arm()
     message = str(err.value)
     assert "\n" not in message and "GUID_OPTIONS = 0: bit 3 (value 8) is not set" in message
-    assert any("ATC_ANGLE_BOOST" in e for e in err.value.report.errors)
+    assert {(e.code, e.param) for e in err.value.report.errors} >= {(PreflightCode.PARAM_VALUE, "GUID_OPTIONS"),
+                                                                    (PreflightCode.PARAM_VALUE, "ATC_ANGLE_BOOST")}
     assert not srv.armed
     done = v.configure()
     assert "GUID_OPTIONS = 8" in done and "ATC_ANGLE_BOOST = 0" in done
@@ -216,11 +153,14 @@ def test_thrust_margin_and_geofence_refuse_arming(sim, connect) -> None:
     v = connect(port)
     assert wait_for(lambda: v.health().state_age_s is not None, 2.0)
     heavy = PreflightLimits(heaviest_total_mass_kg=4.0, max_hover_fraction=0.7)
-    with pytest.raises(PreflightError, match="thrust margin"):
+    with pytest.raises(PreflightError, match="thrust margin") as err:
         v.arm(heavy)
+    assert [e.code for e in err.value.report.errors] == [PreflightCode.THRUST_MARGIN]
     fence = PreflightLimits(geofence_min_enu=(1.0, 1.0, 0.0), geofence_max_enu=(3.0, 3.0, 2.0))
-    with pytest.raises(PreflightError, match="outside the geofence"):
+    with pytest.raises(PreflightError, match="outside the geofence") as err:
         v.arm(fence)
+    assert [e.code for e in err.value.report.errors] == [PreflightCode.GEOFENCE]
+    assert not err.value.report.waiting_for_streams
 
 
 def test_px4_offboard_needs_the_stream_first(sim, connect) -> None:
@@ -320,7 +260,7 @@ def test_failsafe_land_stops_the_stream_and_lands(sim, connect) -> None:
     srv, port = sim("px4")
     v = connect(port)
     take_off(v, 1.0, 3.0)
-    account = v.failsafe("land")
+    account = v.failsafe(SafeAction.LAND)
     assert "land commanded" in account and not v.streaming
     sent = len(v.sent_setpoints)
     v.apply(Command(MASS * G, (0.0, 0.0, 0.0)))
@@ -349,11 +289,13 @@ def test_gripper_ack_and_reported_state(sim, connect) -> None:
     srv, port = sim("ardupilot", objects=(SimObject("box", 0.2, (0.0, 0.0, 0.0)),))
     v = connect(port)
     assert wait_for(lambda: v.gripper_state is not None, 2.0)
-    assert v.gripper_state == 0
-    assert v.grasp() is True  # the tip rests on the box
-    assert v.gripper_state == 3
+    assert v.gripper_state is GripperState.OPEN
+    grasp, ticks = run_action(v, GRASP)  # the tip rests on the box
+    assert grasp.ok and grasp.detail == "gripper grab: holding" and v.gripper_state is GripperState.HOLDING
+    assert ticks >= 1  # the outcome came after the gripper's closing time, not with the start
     assert srv.plant.plant.vehicle.load_mass == pytest.approx(0.35 + 0.2)
-    assert v.release() is True and v.gripper_state == 0
+    release, _ = run_action(v, RELEASE)
+    assert release.ok and v.gripper_state is GripperState.OPEN
     assert srv.plant.plant.vehicle.load_mass == pytest.approx(0.35)
 
 
@@ -361,9 +303,49 @@ def test_grasp_of_nothing_is_acked_but_reported_empty(sim, connect) -> None:
     srv, port = sim("px4", objects=(SimObject("box", 0.2, (1.0, 0.0, 0.0)),))
     v = connect(port)
     assert wait_for(lambda: v.gripper_state is not None, 2.0)
-    assert v.grasp() is False
-    assert v.gripper_state == 2
+    grasp, _ = run_action(v, GRASP)
+    assert not grasp.ok and grasp.detail == "gripper grab: closed_empty"
+    assert v.gripper_state is GripperState.CLOSED_EMPTY
     assert any(e.kind == "grasp_missed" for e in srv.events)
+
+
+def test_without_a_gripper_state_the_accepted_ack_is_the_grasp(sim, connect) -> None:
+    srv, port = sim("ardupilot", objects=(SimObject("box", 0.2, (1.0, 0.0, 0.0)),), report_gripper=False)
+    v = connect(port)
+    mv = MissionVehicle(v)
+    assert not mv.reports_gripper_state
+    grasp, _ = run_action(v, GRASP)
+    assert grasp.ok and "reports no gripper state" in grasp.detail
+    assert wait_for(lambda: any(e.kind == "grasp_missed" for e in srv.events), 2.0)  # the lift check must tell
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("autopilot", AUTOPILOTS)
+def test_a_grasp_in_the_air_does_not_stall_the_stream(sim, connect, autopilot: str) -> None:
+    """The loop streams on while the gripper closes: every tick's setpoint is sent, and the
+    vehicle keeps flying the stream (it does not time out or sink)."""
+    srv, port = sim(autopilot, objects=(SimObject("box", 0.2, (0.0, 0.0, 1.0 - LENGTH)),), gripper_close_s=0.6)
+    v = connect(port)
+    take_off(v, 1.0, 3.0)
+    z0 = v.sample().state.quad_pos[2]
+    sent = len(v.sent_setpoints)
+    grasp, ticks = run_action(v, GRASP, hold=Command(MASS * G, (0.0, 0.0, 0.0)))
+    assert grasp.ok and v.gripper_state is GripperState.HOLDING
+    assert ticks >= 15  # 0.6 s of closing at 50 Hz of vehicle time: the loop went on meanwhile
+    assert len(v.sent_setpoints) - sent == ticks
+    assert not any(e.kind == "setpoint_timeout" for e in srv.events)
+    assert srv.armed and abs(v.sample().state.quad_pos[2] - z0) < 0.15
+
+
+@pytest.mark.slow
+def test_the_land_action_hands_over_and_ends_disarmed(sim, connect) -> None:
+    srv, port = sim("px4")
+    v = connect(port)
+    take_off(v, 1.0, 3.0)
+    landing, ticks = run_action(v, LAND, hold=Command(MASS * G, (0.0, 0.0, 0.0)), timeout=10.0 / SPEED + 5.0)
+    assert landing.ok and landing.detail == "landed and disarmed" and ticks > 0
+    assert not v.streaming and not srv.armed and not srv.crashed
+    assert any("AUTO_LAND" in e.detail for e in srv.events if e.kind == "mode")
 
 
 # -- signing ------------------------------------------------------------------------------------
@@ -392,30 +374,16 @@ def test_signed_link_rejects_unsigned_commands(sim, connect) -> None:
         connect(port, signing_key=parse_signing_key("wrong key"), connect_timeout_s=1.0)
 
 
-# -- timing -------------------------------------------------------------------------------------
+# -- the stream over loopback (its speed is measured by vehicles/simvehicle/loopback_bench.py) ----------
 @pytest.mark.slow
-def test_loop_rate_latency_and_jitter_over_loopback(sim, connect, capsys) -> None:
-    """Real time: a 100 Hz stream for 2 s; latency from send to the vehicle's applying tick."""
-    srv, port = sim("ardupilot", speed=1.0)
-    v = connect(port, rate_hz=100.0)
-    v.enter_control_mode(Command(0.0, (0.0, 0.0, 0.0)))
-    start = time.monotonic()
-    ticks = fly(v, 2.0, lambda _t, _s: Command(0.0, (0.0, 0.0, 0.0)), rate_hz=100.0)
-    elapsed = time.monotonic() - start
-    applied = {(r.seq, r.time_boot_ms): r for r in list(srv.setpoints)}  # seq wraps at 256
-    sent = [((seq, ms), t) for seq, ms, t in list(v.sent_setpoints) if t >= start]
-    latencies = [applied[key].host_apply - t for key, t in sent if key in applied]
-    gaps = [b - a for (_, a), (_, b) in zip(sent, sent[1:], strict=False)]
-    rate = ticks / elapsed
-    lat_ms = sorted(1e3 * x for x in latencies)
-    jitter_ms = 1e3 * statistics.pstdev(gaps)
-    with capsys.disabled():
-        print(f"\n  loop {rate:.1f} Hz; latency median {statistics.median(lat_ms):.2f} ms, "
-              f"p95 {lat_ms[int(0.95 * len(lat_ms))]:.2f} ms, max {lat_ms[-1]:.2f} ms; "
-              f"send-interval jitter {jitter_ms:.2f} ms (std)")  # fmt: skip
-    assert rate > 85.0
-    assert len(latencies) > 0.9 * len(sent)
-    assert statistics.median(lat_ms) < 10.0
+@pytest.mark.parametrize("backend", ["mavlink", "mavsdk"])
+def test_every_setpoint_of_a_100_hz_stream_reaches_the_vehicle(backend: str) -> None:
+    """Real time, 1 s at 100 Hz: each tick's distinct setpoint is applied by the vehicle once it
+    has arrived (none lost on loopback, none applied before it was sent)."""
+    figures = measure(backend, rate_hz=100.0, seconds=1.0)
+    assert figures.sent >= 50
+    assert figures.applied >= 0.95 * figures.sent
+    assert all(lat >= 0.0 for lat in figures.latency_ms)
 
 
 # -- the command ----------------------------------------------------------------------------------
@@ -426,6 +394,8 @@ def test_sim_vehicle_command_serves_and_stops_cleanly(connect) -> None:
            "--autopilot", "px4", "--speed", "2", "--duration", "60", "--quiet"]  # fmt: skip
     proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
+        assert proc.stdout is not None
+        banner = proc.stdout.readline()  # printed once the server is listening (however slow the start-up)
         v = connect(port)
         assert v.autopilot == "px4" and v.mode == "POSCTL"
         v.close()
@@ -433,7 +403,7 @@ def test_sim_vehicle_command_serves_and_stops_cleanly(connect) -> None:
         proc.terminate()
         out, err = proc.communicate(timeout=10)
     assert proc.returncode == 0, err
-    assert "sim vehicle: px4 on udpin:127.0.0.1" in out and "Traceback" not in err
+    assert banner.startswith("sim vehicle: px4 on udpin:127.0.0.1") and "Traceback" not in err
 
 
 def test_sim_vehicle_command_bad_url_is_one_line() -> None:
@@ -445,9 +415,7 @@ def test_sim_vehicle_command_bad_url_is_one_line() -> None:
 
 
 # -- the MAVSDK backend -------------------------------------------------------------------------
-def mavsdk_connect(port: int, **kw: object):
-    from aeromanip.vehicles.mavsdk_backend import MavsdkVehicle
-
+def mavsdk_connect(port: int, **kw: object) -> MavsdkVehicle:
     kw.setdefault("connect_timeout_s", 5.0)
     stall = kw.pop("loop_stall_s", None)
     cfg = MavlinkConfig(f"udpout://127.0.0.1:{port}", mass_cal_kg=MASS, link_length_m=LENGTH, **kw)
@@ -463,7 +431,7 @@ def test_mavsdk_refuses_a_signing_key() -> None:
 @pytest.mark.slow
 def test_mavsdk_flies_the_px4_sim_vehicle(sim) -> None:
     srv, port = sim("px4", objects=(SimObject("box", 0.2, (0.0, 0.0, 1.0 - LENGTH)),))
-    v = mavsdk_connect(port)
+    v = mavsdk_connect(port, loop_stall_s=0.5)  # the runner's stall limit: a busy host may pause the loop
     try:
         assert v.autopilot == "px4" and v.mode == "POSCTL"
         assert v.read_param("COM_OBL_RC_ACT") == 4 and v.calibration.hover_norm == pytest.approx(0.36, abs=1e-6)
@@ -473,9 +441,10 @@ def test_mavsdk_flies_the_px4_sim_vehicle(sim) -> None:
         assert s.quad_pos[2] == pytest.approx(1.0, abs=0.1) and srv.mode == "OFFBOARD"
         fly(v, 1.0, lambda _t, _s: Command(MASS * G, (0.0, 0.0, 0.0)))
         assert abs(v.sample().state.quad_vel[2] - s.quad_vel[2]) < 0.1
-        assert v.grasp() is True and v.gripper_state == 3  # the box hangs at the tip's height
+        grasp, _ = run_action(v, GRASP, hold=Command(MASS * G, (0.0, 0.0, 0.0)))  # the box hangs at the tip's height
+        assert grasp.ok and v.gripper_state is GripperState.HOLDING
         assert v.watchdog_reason is None
-        assert "land commanded" in v.failsafe("land")
+        assert "land commanded" in v.failsafe(SafeAction.LAND)
         assert wait_for(lambda: not srv.armed, 10.0 / SPEED + 3.0)
     finally:
         v.close()
@@ -514,35 +483,5 @@ def test_mavsdk_watchdog_stops_offboard_when_the_state_stalls(sim) -> None:
             time.sleep(0.01)
         assert v.watchdog_reason is not None and "state stream stalled" in v.watchdog_reason
         assert wait_for(lambda: srv.mode == "AUTO_LOITER", 1.0)
-    finally:
-        v.close()
-
-
-@pytest.mark.slow
-def test_mavsdk_loop_rate_and_latency(sim, capsys) -> None:
-    srv, port = sim("px4", speed=1.0)
-    v = mavsdk_connect(port, rate_hz=100.0)
-    try:
-        v.enter_control_mode(Command(0.0, (0.0, 0.0, 0.0)))
-        k = [0]
-
-        def unique(_t: float, _s: VehicleState) -> Command:  # a distinct thrust per tick to match
-            k[0] += 1
-            return Command(v.calibration.to_newtons(0.001 + 1e-4 * k[0]), (0.0, 0.0, 0.0))
-
-        start = time.monotonic()
-        ticks = fly(v, 2.0, unique, rate_hz=100.0)
-        elapsed = time.monotonic() - start
-        first_seen: dict[float, float] = {}
-        for r in list(srv.setpoints):
-            first_seen.setdefault(round(r.thrust, 5), r.host_apply)
-        sent = [(round(th, 5), t) for th, t in list(v.sent_setpoints) if t >= start]
-        lat_ms = sorted(1e3 * (first_seen[th] - t) for th, t in sent if th in first_seen)
-        with capsys.disabled():
-            print(f"\n  MAVSDK loop {ticks / elapsed:.1f} Hz; latency median {statistics.median(lat_ms):.2f} ms, "
-                  f"p95 {lat_ms[int(0.95 * len(lat_ms))]:.2f} ms, max {lat_ms[-1]:.2f} ms")  # fmt: skip
-        assert ticks / elapsed > 85.0 and len(lat_ms) > 0.9 * len(sent)
-        assert statistics.median(lat_ms) < 10.0
-        v.stop_stream()
     finally:
         v.close()

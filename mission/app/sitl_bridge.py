@@ -29,8 +29,8 @@ from typing import Any
 
 import numpy as np
 from aeromanip.controller.params import ParameterError
+from aeromanip.mission.app.arguments import default_log_path, mission_argument
 from aeromanip.mission.app.console import write_json
-from aeromanip.mission.app.mission_args import default_log_path, mission_argument
 from aeromanip.mission.errors import UserError
 from aeromanip.mission.mission_model import Mission
 from aeromanip.mission.run_log import RunLog
@@ -63,8 +63,8 @@ from aeromanip.vehicles.bridge.sensors import (
 from aeromanip.vehicles.bridge.thrust_curve import ThrustCurve, hover_fraction
 from aeromanip.vehicles.bridge.truth import ErrorStats, TruthHistory
 from aeromanip.vehicles.dynamics import PRESETS, load_preset
-from aeromanip.vehicles.mavlink_backend import state_from_mavlink
-from aeromanip.vehicles.mavlink_frames import GeoOrigin, attitude_from_quaternion_ned_frd, ned_to_enu
+from aeromanip.vehicles.mavlink.frames import GeoOrigin, attitude_from_quaternion_ned_frd, ned_to_enu
+from aeromanip.vehicles.mavlink.telemetry import state_from_mavlink
 from aeromanip.vehicles.motors import MOTOR_COUNT
 from aeromanip.vehicles.sitl import (
     ARDUPILOT_HOME,

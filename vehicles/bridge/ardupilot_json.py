@@ -34,7 +34,7 @@ from dataclasses import dataclass
 from aeromanip.vehicles.bridge.physics import BridgePhysics, Truth
 from aeromanip.vehicles.bridge.sensors import MocapSynth, PoseSample
 from aeromanip.vehicles.bridge.truth import StepTimer
-from aeromanip.vehicles.mavlink_frames import enu_to_ned, quaternion_ned_frd_from_attitude
+from aeromanip.vehicles.mavlink.frames import enu_to_ned, quaternion_ned_frd_from_attitude
 
 MAGIC_16 = 18458
 MAGIC_32 = 29569

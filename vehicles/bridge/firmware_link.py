@@ -28,7 +28,7 @@ from typing import Any
 
 from aeromanip.controller.vec3 import Vec3
 from aeromanip.vehicles.bridge.sensors import PoseSample
-from aeromanip.vehicles.mavlink_frames import GeoOrigin, Quaternion, enu_to_ned, euler_ned_frd
+from aeromanip.vehicles.mavlink.frames import GeoOrigin, Quaternion, enu_to_ned, euler_ned_frd
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import all as mavlink
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from aeromanip.controller.types import VehicleState
 from aeromanip.controller.vec3 import Vec3
 from aeromanip.vehicles.bridge.thrust_curve import ThrustCurve
-from aeromanip.vehicles.mavlink_frames import flu_to_frd
+from aeromanip.vehicles.mavlink.frames import flu_to_frd
 from aeromanip.vehicles.motors import MOTOR_COUNT
 from aeromanip.vehicles.simulator import SimulatedVehicle
 

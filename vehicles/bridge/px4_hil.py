@@ -50,7 +50,7 @@ from aeromanip.vehicles.bridge.sensors import (
     temperature_c,
 )
 from aeromanip.vehicles.bridge.truth import StepTimer
-from aeromanip.vehicles.mavlink_frames import (
+from aeromanip.vehicles.mavlink.frames import (
     GeoOrigin,
     attitude_enu_flu_to_ned_frd,
     enu_to_ned,

@@ -2,7 +2,7 @@
 vehicle over a MAVLink 2 connection (loopback in tests), paced in real time or at a fixed
 multiple of it.
 
-It emulates what the backends rely on (see ``vehicles/sim_autopilot.py`` for the flight logic):
+It emulates what the backends rely on (see ``vehicles/simvehicle/emulator.py`` for the flight logic):
 HEARTBEAT with the autopilot/type/mode fields, PARAM_REQUEST_READ / PARAM_REQUEST_LIST /
 PARAM_SET -> PARAM_VALUE (PX4 integers byte-wise encoded), COMMAND_LONG / COMMAND_INT (arm/disarm,
 DO_SET_MODE, NAV_LAND, DO_GRIPPER, SET_MESSAGE_INTERVAL, REQUEST_MESSAGE) with COMMAND_ACK,
@@ -13,7 +13,8 @@ and the gripper state (NAMED_VALUE_INT "GRIPPER": 0 open, 1 closing, 2 closed em
 
 The plant is the built-in simulator (:class:`vehicles.simulator.SimulatedVehicle`, locked joint
 by default: quadrotor, link and load one rigid body, the link along the thrust axis) built by a
-factory, so a mission's world (stand, objects, pads, turbulence) plugs in. It starts resting,
+plain factory ``Callable[[], SimulatedVehicle]``, so a mission's world (stand, objects, pads,
+turbulence) plugs in through the mission's own simulator builder. It starts resting,
 lifts off when the thrust exceeds the weight, and touches down through the simulator's
 ``land()`` when the link tip (or the quadrotor, on the stand) reaches a surface slowly enough; a
 faster arrival is a crash (disarmed, frozen). The gripper is the simulator's, with a closing
@@ -29,29 +30,28 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 from aeromanip.controller.params import VehicleParams
 from aeromanip.controller.types import Command, VehicleState
 from aeromanip.controller.vec3 import ZERO
-from aeromanip.vehicles import autopilot as ap
-from aeromanip.vehicles.mavlink_frames import (
+from aeromanip.vehicles.mavlink import autopilot as ap
+from aeromanip.vehicles.mavlink.commands import MavResult
+from aeromanip.vehicles.mavlink.frames import (
     attitude_enu_flu_to_ned_frd,
     enu_to_ned,
     quaternion_ned_frd_from_attitude,
     world_rate_to_body_frd,
 )
-from aeromanip.vehicles.mavlink_link import MavlinkLink, mavlink
-from aeromanip.vehicles.sim_autopilot import (
-    ACCEPTED,
-    FORCE_ARM_MAGIC,
-    UNSUPPORTED,
+from aeromanip.vehicles.mavlink.link import MavlinkLink, mavlink
+from aeromanip.vehicles.mavlink.telemetry import GripperState
+from aeromanip.vehicles.sim_world import SimObject, SimWorld, surface_height
+from aeromanip.vehicles.simulator import JOINTS, PlantParams, SimulatedVehicle, rest_state
+from aeromanip.vehicles.simvehicle.emulator import (
     AutopilotEmulator,
     SimEvent,
     parse_setpoint,
 )
-from aeromanip.vehicles.sim_world import SimObject, SimWorld, surface_height
-from aeromanip.vehicles.simulator import PlantParams, SimulatedVehicle, rest_state
 
 CRASH_DEPTH_M = 0.05
 """A link tip this far below the surface under it, still descending faster than CRASH_SPEED_M_S,
@@ -69,30 +69,9 @@ LANDED_DISARM_S = 1.0
 """Time on the ground in the land mode after which the autopilot disarms (its land detector)."""
 
 
-class Plant(Protocol):
-    """What the sim vehicle needs from the simulator (:class:`SimulatedVehicle` has it)."""
-
-    resting: bool
-    world: SimWorld
-
-    @property
-    def plant(self) -> PlantParams: ...
-
-    def state(self) -> VehicleState: ...
-
-    def apply(self, command: Command) -> None: ...
-
-    def advance(self, duration: float) -> None: ...
-
-    def grasp(self) -> bool: ...
-
-    def release(self) -> bool: ...
-
-    def land(self) -> bool: ...
-
-
-PlantFactory = Callable[[], Plant]
-"""``factory() -> plant``, resting where the vehicle boots."""
+PlantFactory = Callable[[], SimulatedVehicle]
+"""``factory() -> simulator``, resting where the vehicle boots (the mission layer passes its one
+simulator builder)."""
 
 
 @dataclass(frozen=True)
@@ -133,6 +112,8 @@ class SimVehicleConfig:
             raise ValueError(f"speed: expected a multiple of real time in (0, 100], got {self.speed!r}")
         if not 0.0 < self.tick_s <= 0.02:
             raise ValueError(f"tick: expected a step in (0, 0.02] s, got {self.tick_s!r}")
+        if self.joint not in JOINTS:
+            raise ValueError(f"joint: expected one of {', '.join(JOINTS)}, got {self.joint!r}")
         if not 0.05 < self.hover_norm_true < 0.95:
             raise ValueError(f"hover_norm_true: expected a value in (0.05, 0.95), got {self.hover_norm_true!r}")
 
@@ -154,7 +135,7 @@ def default_plant_factory(config: SimVehicleConfig) -> PlantFactory:
     """The simulator resting on the ground at ``start_xy`` with ``config.objects`` to pick; the
     empty gripper is the vehicle's load mass."""
 
-    def make() -> Plant:
+    def make() -> SimulatedVehicle:
         veh = config.vehicle
         quad = (config.start_xy[0], config.start_xy[1], veh.link_length)
         world = SimWorld(objects=config.objects, gripper_mass=veh.load_mass, capture_radius=config.capture_radius)
@@ -168,32 +149,30 @@ def default_plant_factory(config: SimVehicleConfig) -> PlantFactory:
 
 class GripperEmulator:
     """The vehicle's gripper around the simulator's: closing takes ``close_s``, then the
-    simulator decides whether an object is caught (codes as reported in NAMED_VALUE_INT)."""
-
-    OPEN, CLOSING, CLOSED_EMPTY, HOLDING = 0, 1, 2, 3
+    simulator decides whether an object is caught (``state`` as reported in NAMED_VALUE_INT)."""
 
     def __init__(self, close_s: float) -> None:
         self.close_s = close_s
-        self.code = self.OPEN
+        self.state = GripperState.OPEN
         self._closing_until = 0.0
 
     def grab(self, t: float) -> None:
-        if self.code in (self.OPEN, self.CLOSED_EMPTY):
-            self.code = self.CLOSING
+        if self.state in (GripperState.OPEN, GripperState.CLOSED_EMPTY):
+            self.state = GripperState.CLOSING
             self._closing_until = t + self.close_s
 
-    def release(self, plant: Plant) -> bool:
+    def release(self, plant: SimulatedVehicle) -> bool:
         """Open; True when an object was dropped."""
         dropped = plant.release()
-        self.code = self.OPEN
+        self.state = GripperState.OPEN
         return dropped
 
-    def update(self, t: float, plant: Plant) -> bool | None:
+    def update(self, t: float, plant: SimulatedVehicle) -> bool | None:
         """Finish closing: True (holding) / False (empty) when it finished now, else None."""
-        if self.code != self.CLOSING or t < self._closing_until:
+        if self.state is not GripperState.CLOSING or t < self._closing_until:
             return None
         held = plant.grasp()
-        self.code = self.HOLDING if held else self.CLOSED_EMPTY
+        self.state = GripperState.HOLDING if held else GripperState.CLOSED_EMPTY
         return held
 
 
@@ -483,7 +462,7 @@ class SimVehicleServer:
     def _run_command(self, command: int, p: tuple[float, ...]) -> tuple[int, str]:
         emu, t = self.autopilot, self.time
         if command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            force = _int(p[1]) == FORCE_ARM_MAGIC
+            force = _int(p[1]) == ap.FORCE_ARM_MAGIC
             if p[0] >= 0.5:
                 return emu.arm(t, force)
             return emu.disarm(t, force, self.airborne)
@@ -492,7 +471,7 @@ class SimVehicleServer:
             return emu.set_mode(t, ap.mode_name(self.config.autopilot, custom))
         if command == mavlink.MAV_CMD_NAV_LAND:
             emu.land(t, "NAV_LAND")
-            return ACCEPTED, ""
+            return MavResult.ACCEPTED, ""
         if command == mavlink.MAV_CMD_DO_GRIPPER:
             return self._gripper(_int(p[1]))
         if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
@@ -501,8 +480,8 @@ class SimVehicleServer:
             return self._request_message(_int(p[0]))
         if command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._send_autopilot_version()
-            return ACCEPTED, ""
-        return UNSUPPORTED, ""
+            return MavResult.ACCEPTED, ""
+        return MavResult.UNSUPPORTED, ""
 
     def _gripper(self, action: int) -> tuple[int, str]:
         t = self.time
@@ -510,25 +489,22 @@ class SimVehicleServer:
             self.gripper.grab(t)
             self.autopilot.events.append(SimEvent(t, "gripper", "grab"))
         elif action == mavlink.GRIPPER_ACTION_RELEASE:
-            held = getattr(self.plant, "held_object", None)
+            held = self.plant.held_object
             dropped = self.gripper.release(self.plant)
             what = "released (empty)"
-            if dropped:
-                where = getattr(self.plant, "object_position", None)
-                at = where(held) if where is not None and held is not None else None
-                what = "released the object"
-                if at is not None:
-                    what = f"released {held} at ({at[0]:.4f}, {at[1]:.4f}, {at[2]:.4f})"
+            if dropped and held is not None:
+                at = self.plant.object_position(held)
+                what = f"released {held} at ({at[0]:.4f}, {at[1]:.4f}, {at[2]:.4f})"
             self.autopilot.events.append(SimEvent(t, "release", what))
         else:
-            return UNSUPPORTED, ""
+            return MavResult.UNSUPPORTED, ""
         self._send_gripper_state()
-        return ACCEPTED, ""
+        return MavResult.ACCEPTED, ""
 
     def _set_interval(self, msg_id: int, interval_us: float) -> tuple[int, str]:
         name = _TELEMETRY_BY_ID.get(msg_id)
         if name is None:
-            return UNSUPPORTED, ""
+            return MavResult.UNSUPPORTED, ""
         if interval_us < 0:
             self._intervals.pop(name, None)
         elif interval_us == 0:
@@ -539,17 +515,17 @@ class SimVehicleServer:
         else:
             self._intervals[name] = max(self.config.tick_s, interval_us * 1e-6)
         self._next_due.pop(name, None)
-        return ACCEPTED, ""
+        return MavResult.ACCEPTED, ""
 
     def _request_message(self, msg_id: int) -> tuple[int, str]:
         if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             self._send_autopilot_version()
-            return ACCEPTED, ""
+            return MavResult.ACCEPTED, ""
         name = _TELEMETRY_BY_ID.get(msg_id)
         if name is None:
-            return UNSUPPORTED, ""
+            return MavResult.UNSUPPORTED, ""
         self._send_telemetry(name)
-        return ACCEPTED, ""
+        return MavResult.ACCEPTED, ""
 
     # -- outgoing ------------------------------------------------------------------------------
     def _time_ms(self) -> int:
@@ -584,7 +560,7 @@ class SimVehicleServer:
 
     def _send_gripper_state(self) -> None:
         if self.config.report_gripper and self.time >= self._stall_until:
-            self.link.send(self.link.mav.named_value_int_encode(self._time_ms(), b"GRIPPER", self.gripper.code))
+            self.link.send(self.link.mav.named_value_int_encode(self._time_ms(), b"GRIPPER", int(self.gripper.state)))
 
     def _emit_telemetry(self) -> None:
         t = self.time
@@ -648,7 +624,7 @@ class SimVehicleServer:
         elif name == "NAMED_VALUE_INT":
             if not self.config.report_gripper:
                 return
-            msg = mav.named_value_int_encode(ms, b"GRIPPER", self.gripper.code)
+            msg = mav.named_value_int_encode(ms, b"GRIPPER", int(self.gripper.state))
         else:
             return
         self.link.send(msg)

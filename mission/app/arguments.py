@@ -1,5 +1,5 @@
-"""The arguments ``run`` and ``sitl-bridge`` share: the mission (a file or ``--example NAME``) and
-the default log path."""
+"""Arguments shared by the commands (``run``, ``sweep``, ``sitl-bridge``): the mission, a file
+(``MISSION.yaml``) or a shipped example (``--example NAME``), and the default log path."""
 
 from __future__ import annotations
 
@@ -12,16 +12,20 @@ from aeromanip.mission.mission_file import example_path, load_mission
 from aeromanip.mission.mission_model import Mission
 
 
-def mission_argument(args: argparse.Namespace) -> tuple[Mission, Path]:
-    """The mission of ``MISSION.yaml`` or ``--example NAME``, and its file."""
+def mission_path(args: argparse.Namespace) -> Path:
+    """The file of ``MISSION.yaml`` or ``--example NAME`` (``args.mission``, ``args.example``)."""
     if args.example is not None:
         if args.mission is not None:
             raise UserError("give a mission file or --example NAME, not both")
-        path = example_path(args.example)
-    elif args.mission is not None:
-        path = Path(args.mission)
-    else:
-        raise UserError("give a mission file (MISSION.yaml) or --example NAME")
+        return example_path(args.example)
+    if args.mission is not None:
+        return Path(args.mission)
+    raise UserError("give a mission file (MISSION.yaml) or --example NAME")
+
+
+def mission_argument(args: argparse.Namespace) -> tuple[Mission, Path]:
+    """The mission of ``MISSION.yaml`` or ``--example NAME``, and its file."""
+    path = mission_path(args)
     return load_mission(path), path
 
 
