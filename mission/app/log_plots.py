@@ -230,15 +230,15 @@ def write_plots(log: LogReader, out_dir: str | os.PathLike[str], truth_log: LogR
 
     errors = estimate_errors(state, truth)
     if errors is not None:
-        t, e = errors
+        t, err = errors
         fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(9, 7), sharex=True, layout="constrained")
         for a in (a1, a2, a3):
             _shade_phases(a, report, label=a is a1)
         for k, axis in enumerate("xyz"):
-            a1.plot(t, 100.0 * e["position"][:, k], color=("tab:red", "tab:green", "tab:blue")[k], lw=0.9,
-                    label=f"{axis}: rms {100.0 * np.sqrt(np.mean(e['position'][:, k] ** 2)):.2f} cm")
-        a2.plot(t, 100.0 * e["velocity"], color="tab:purple", lw=0.9)
-        a3.plot(t, np.degrees(e["attitude"]), color="tab:orange", lw=0.9)
+            a1.plot(t, 100.0 * err["position"][:, k], color=("tab:red", "tab:green", "tab:blue")[k], lw=0.9,
+                    label=f"{axis}: rms {100.0 * np.sqrt(np.mean(err['position'][:, k] ** 2)):.2f} cm")
+        a2.plot(t, 100.0 * err["velocity"], color="tab:purple", lw=0.9)
+        a3.plot(t, np.degrees(err["attitude"]), color="tab:orange", lw=0.9)
         a2.set_ylabel("|velocity| [cm/s]")
         a3.set_ylabel("attitude [deg]")
         a3.set_xlabel("t [s]")
