@@ -35,6 +35,12 @@ from pymavlink.dialects.v20 import all as mavlink
 COMPONENT = mavlink.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY
 STREAMS = (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION)
 STREAM_RATE_HZ = 50.0
+ORIGIN_EVERY_S = 0.1
+"""The origin is sent this often [s, host time] until the firmware reports it with its estimator
+running. ArduPilot (measured, motion capture) needs it both before its EKF initialises (else its
+local height is off by the vehicle's height at boot: 0.44 m) and after (else it sets no home and
+refuses to arm); at --speedup 3 the EKF initialises 1.3 s of host time after boot, so a
+once-a-second origin could miss the first."""
 
 
 @dataclass(frozen=True)
@@ -137,18 +143,19 @@ class FirmwareLink:
 
     # -- the reader thread ----------------------------------------------------------------------
     def _run(self) -> None:
-        next_beat = next_request = 0.0
+        next_beat = next_request = next_origin = 0.0
         while not self._stop.is_set():
             now = time.monotonic()
             try:
+                if self.origin is not None and not self.origin_confirmed and now >= next_origin:
+                    next_origin = now + ORIGIN_EVERY_S
+                    self._send_origin()
+                    self._request(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
                 if now >= next_beat:
                     next_beat = now + 1.0
                     self._send(self.conn.mav.heartbeat_encode(mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
                                                               mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0))
-                    if self.origin is not None and not self.origin_confirmed:
-                        self._send_origin()
-                        self._request(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
-                    elif self.origin is not None and not self.home_confirmed and self.estimates > 0:
+                    if self.origin_confirmed and self.origin is not None and not self.home_confirmed and self.estimates > 0:
                         self._send(self.conn.mav.command_long_encode(
                             self.target_system, 1, mavlink.MAV_CMD_DO_SET_HOME, 0, 1, 0, 0, 0, 0, 0, 0))
                         self._request(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
@@ -178,7 +185,7 @@ class FirmwareLink:
         elif kind == "GPS_GLOBAL_ORIGIN":
             o = self.origin
             if o is not None and abs(msg.latitude * 1e-7 - o.latitude_deg) < 1e-6 \
-                    and abs(msg.longitude * 1e-7 - o.longitude_deg) < 1e-6:
+                    and abs(msg.longitude * 1e-7 - o.longitude_deg) < 1e-6 and self.estimates > 0:
                 self.origin_confirmed = True
         elif kind == "HOME_POSITION":
             self.home_confirmed = True
