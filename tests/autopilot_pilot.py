@@ -106,7 +106,8 @@ class Pilot:
 
     def take_off(self, ned: tuple[float, float, float], yaw_ned: float, timeout_s: float = 90.0) -> bool:
         """Arm and climb to ``ned`` (local NED): ArduPilot GUIDED with NAV_TAKEOFF then the position
-        setpoint; PX4 OFFBOARD with position setpoints streamed at 20 Hz."""
+        setpoint; PX4 OFFBOARD with position setpoints streamed at 20 Hz; returns once the estimate
+        is within 10 cm of the height (PX4: False if it never gets there)."""
         if self.autopilot == "ardupilot":
             self.command(mavlink.MAV_CMD_DO_SET_MODE, 1, ARDUPILOT_GUIDED)
             if not self.arm(timeout_s):
@@ -123,7 +124,9 @@ class Pilot:
 
         self.wait(lambda: False, 1.0, keep)
         self.command(mavlink.MAV_CMD_DO_SET_MODE, *PX4_OFFBOARD)
-        return self.arm(timeout_s, keep)
+        if not self.arm(timeout_s, keep):
+            return False
+        return self.wait(lambda: (p := self.local_ned()) is not None and abs(p[2] - ned[2]) < 0.1, 30.0, keep)
 
     def hold(self, ned: tuple[float, float, float], yaw_ned: float, seconds: float,
              each: Callable[[], None] | None = None) -> None:

@@ -24,7 +24,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -32,6 +32,7 @@ from aeromanip.mission.app.sitl_bridge import BridgeConfig, BridgeSession
 from aeromanip.mission.mission_file import example_path, load_mission
 from aeromanip.mission.mission_model import Mission
 from aeromanip.vehicles.bridge.sensors import MOCAP_LAB
+from aeromanip.vehicles.bridge.truth import ErrorStats
 from aeromanip.vehicles.mavlink.frames import enu_to_ned, heading_enu_to_yaw_ned
 from pymavlink.dialects.v20 import all as mavlink
 
@@ -40,6 +41,9 @@ from autopilot_pilot import Pilot  # noqa: E402
 
 pytestmark = pytest.mark.sitl
 AUTOPILOTS = ("ardupilot", "px4")
+FAST = 3.0
+"""Times real time for the short tests of the default run (lockstep: the physics is the same at any
+speed; only the wall time shrinks, and a host that cannot keep up only makes it longer)."""
 
 
 @pytest.fixture(params=AUTOPILOTS)
@@ -55,10 +59,11 @@ def mission_with(**world: object) -> Mission:
 
 
 @contextlib.contextmanager
-def flying(autopilot: str, build: Path, mission: Mission, log: Path | None = None
+def flying(autopilot: str, build: Path, mission: Mission, log: Path | None = None, speed: float = 1.0
            ) -> Iterator[tuple[BridgeSession, Pilot, int]]:
-    """The bridge in this process with its firmware launched, and a pilot on the firmware's link."""
-    cfg = BridgeConfig(autopilot, "mocap", MOCAP_LAB, 1.0, None, build, None, mission.simulator.seed, True, "iris",
+    """The bridge in this process with its firmware launched at ``speed`` times real time, and a
+    pilot on the firmware's link."""
+    cfg = BridgeConfig(autopilot, "mocap", MOCAP_LAB, speed, None, build, None, mission.simulator.seed, True, "iris",
                        True)
     session = BridgeSession(mission, example_path("pick-and-place"), cfg, log)
     runner = None
@@ -87,15 +92,29 @@ def wait_estimate(session: BridgeSession, pilot: Pilot, timeout_s: float = 60.0)
     assert pilot.wait(lambda: session.errors.samples > 100, timeout_s), pilot.texts[-10:]
 
 
+def hold_for(session: BridgeSession, pilot: Pilot, ned: tuple[float, float, float], yaw_ned: float,
+             sim_seconds: float, each: Callable[[], None] | None = None) -> None:
+    """Keep the position setpoint for ``sim_seconds`` of simulated time (whatever the host's pace)."""
+    end = session.physics.time + sim_seconds
+
+    def keep() -> None:
+        pilot.position_target(ned, yaw_ned)
+        if each is not None:
+            each()
+
+    assert pilot.wait(lambda: session.physics.time >= end, 60.0 + 3.0 * sim_seconds, keep), "the lockstep stalled"
+
+
 def test_the_firmware_reads_our_imu_and_attitude_and_stands_at_home(firmware: tuple[str, Path]) -> None:
     autopilot, build = firmware
     heading = math.radians(35.0)
     mission = mission_with(home_heading=heading)
-    with flying(autopilot, build, mission) as (session, pilot, _):
+    with flying(autopilot, build, mission, speed=FAST) as (session, pilot, _):
         wait_estimate(session, pilot)
         imu_kind = "RAW_IMU" if autopilot == "ardupilot" else "HIGHRES_IMU"
         pilot.stream(getattr(mavlink, f"MAVLINK_MSG_ID_{imu_kind}"), 20.0)
-        pilot.pump(5.0)
+        start = session.physics.time
+        pilot.wait(lambda: session.physics.time >= start + 5.0 and imu_kind in pilot.last, 60.0)
         imu, att = pilot.last[imu_kind], pilot.last["ATTITUDE"]
         local = pilot.local_ned()
     if autopilot == "ardupilot":
@@ -114,30 +133,35 @@ def test_the_firmware_reads_our_imu_and_attitude_and_stands_at_home(firmware: tu
 
 
 def test_take_off_and_hover(firmware: tuple[str, Path], tmp_path: Path) -> None:
-    """Up to 1 m in the firmware's own position mode, then 10 s of hover: the truth holds the
-    setpoint within 5 cm, the estimate is within 2 cm of the truth, the lockstep never stalls."""
+    """Up to 1 m in the firmware's own position mode (at 3x real time), then 10 s of hover: the
+    truth holds the setpoint within 5 cm on average (10 cm at worst), the estimate is within 2 cm
+    rms of the truth over the hover, the lockstep never stalls, and it lands."""
     autopilot, build = firmware
     mission = mission_with()
     target = (0.0, 0.0, 1.0)
     yaw = heading_enu_to_yaw_ned(mission.world.home_heading)
-    with flying(autopilot, build, mission, tmp_path / "hover.mcap") as (session, pilot, _):
+    with flying(autopilot, build, mission, tmp_path / "hover.mcap", speed=FAST) as (session, pilot, _):
         wait_estimate(session, pilot)
         assert pilot.take_off(enu_to_ned(target), yaw), pilot.texts[-10:]
-        pilot.hold(enu_to_ned(target), yaw, 8.0)
+        hold_for(session, pilot, enu_to_ned(target), yaw, 5.0)
         samples = []
-        pilot.hold(enu_to_ned(target), yaw, 10.0, each=lambda: samples.append(session.history.latest))
+        session.errors_airborne = ErrorStats()  # from here: the hover alone
+        hold_for(session, pilot, enu_to_ned(target), yaw, 10.0, each=lambda: samples.append(session.history.latest))
+        hover = session.errors_airborne.summary()
         load = os.getloadavg()[0]
         assert pilot.land(), pilot.texts[-10:]
     report = session.report({})
     truth = [s.state.quad_pos for s in samples if s is not None]
-    assert len(truth) > 100
+    assert len(truth) > 30
     mean = [sum(p[i] for p in truth) / len(truth) for i in range(3)]
     worst = max(math.dist(p, target) for p in truth)
+    estimate = hover["position_norm_m"]
+    assert isinstance(estimate, dict)
     print(f"\n{autopilot}: hover mean error {100 * math.dist(mean, target):.1f} cm, worst {100 * worst:.1f} cm, "
-          f"estimate rms {100 * report['estimate_error_airborne']['position_norm_m']['rms']:.2f} cm, "
-          f"timing {report['timing']}, lockstep {report['lockstep']}, load {load:.1f}")
+          f"estimate rms {100 * estimate['rms']:.2f} cm, timing {report['timing']}, lockstep {report['lockstep']}, "
+          f"load {load:.1f}")
     assert math.dist(mean, target) < 0.05 and worst < 0.10
-    assert report["estimate_error_airborne"]["position_norm_m"]["rms"] < 0.02
+    assert estimate["rms"] < 0.02
     assert report["touchdowns"], "it landed"
     if autopilot == "ardupilot":
         assert report["lockstep"]["repeated"] == 0 and report["lockstep"]["skipped"] == 0
@@ -145,6 +169,8 @@ def test_take_off_and_hover(firmware: tuple[str, Path], tmp_path: Path) -> None:
         assert report["lockstep"]["timeouts"] == 0 and report["lockstep"]["stale_answers"] == 0
 
 
+@pytest.mark.sitl_long
+@pytest.mark.slow
 def test_pick_and_place_in_the_firmware_position_mode(firmware: tuple[str, Path]) -> None:
     """The shipped mission's task flown by the firmware's own position control over pymavlink:
     the box is captured when the gripper output closes, the vehicle carries it (heavier for real)
@@ -190,7 +216,9 @@ def test_pick_and_place_in_the_firmware_position_mode(firmware: tuple[str, Path]
     assert last is not None and last.resting and math.dist(last.state.quad_pos, home) < 0.1
 
 
-@pytest.mark.xfail(strict=True, reason="blocked on the real-firmware issue's MAVLink backend fixes: PX4 is refused "
+@pytest.mark.sitl_long
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="issue 9 (the MAVLink backends against the real firmware): PX4 is refused "
                    "at pre-flight (MPC_USE_HTE: could not be read); on ArduPilot the lift check misses the 0.3 kg box "
                    "it holds (estimate moved 0.03 N) or, once held, the vehicle with the box oscillates out of the "
                    "geofence in GUIDED_NOGPS (ArduPilot's own GUIDED holds it within 1 cm)")

@@ -155,7 +155,7 @@ class FirmwareLink:
                     next_beat = now + 1.0
                     self._send(self.conn.mav.heartbeat_encode(mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
                                                               mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0))
-                    if self.origin_confirmed and self.origin is not None and not self.home_confirmed and self.estimates > 0:
+                    if self.origin_confirmed and not self.home_confirmed:  # (confirmed: with estimates)
                         self._send(self.conn.mav.command_long_encode(
                             self.target_system, 1, mavlink.MAV_CMD_DO_SET_HOME, 0, 1, 0, 0, 0, 0, 0, 0))
                         self._request(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
