@@ -163,7 +163,8 @@ def test_take_off_and_hover(firmware: tuple[str, Path], tmp_path: Path) -> None:
     assert math.dist(mean, target) < 0.05 and worst < 0.10
     assert estimate["rms"] < 0.02
     assert report["touchdowns"], "it landed"
-    if autopilot == "ardupilot":
+    if autopilot == "ardupilot":  # (PX4 sets no pre-arm bit in SYS_STATUS on this link)
+        assert report["ready_to_arm_at_s"] is not None, "the bridge saw the firmware's pre-arm checks pass"
         assert report["lockstep"]["repeated"] == 0 and report["lockstep"]["skipped"] == 0
     else:
         assert report["lockstep"]["timeouts"] == 0 and report["lockstep"]["stale_answers"] == 0

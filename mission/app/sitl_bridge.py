@@ -272,6 +272,8 @@ class BridgeSession:
         self.load_start = os.getloadavg()
         self.lag_min: float | None = None
         self.texts: list[tuple[float, str]] = []
+        self.ready_at: float | None = None
+        """When the firmware first reported its pre-arm checks passing [s, simulated]."""
 
     def settings(self) -> dict[str, Any]:
         m = self.facts.motors
@@ -309,6 +311,9 @@ class BridgeSession:
 
     def on_text(self, text: str) -> None:
         self.queue.put(("text", (self.physics.time, text)))
+
+    def on_ready(self) -> None:
+        self.queue.put(("ready", self.physics.time))
 
     # -- starting -------------------------------------------------------------------------------
     def start(self, print_line: Callable[[str], None]) -> int:
@@ -400,7 +405,7 @@ class BridgeSession:
                 if url.startswith("tcp:"):  # wait until the port listens (pymavlink prints its own retries)
                     _, host, port = url.split(":")
                     socket.create_connection((host, int(port)), timeout=1.0).close()
-                link = FirmwareLink(url, system, self.on_estimate, origin, self.on_text)
+                link = FirmwareLink(url, system, self.on_estimate, origin, self.on_text, self.on_ready)
                 break
             except OSError:
                 if time.monotonic() > deadline or self._firmware_ended() or self.done.is_set():
@@ -429,6 +434,11 @@ class BridgeSession:
                 self.texts.append((t, text))
                 if not self.cfg.quiet:
                     print_line(f"firmware [{t:8.2f} s]: {text}")
+            elif kind == "ready":
+                if self.ready_at is None:
+                    self.ready_at = item
+                    print_line(f"firmware ready to arm (its pre-arm checks pass) at t = {item:.1f} s: start the "
+                                           "second terminal's run now")
             elif kind == "estimate":
                 t, truth, state = item
                 last_estimate_wall = time.monotonic()
@@ -509,7 +519,7 @@ class BridgeSession:
             "lockstep": lockstep, "timing": server.timer.summary() if server is not None else {},
             "load_average_1min": {"start": self.load_start[0], "end": os.getloadavg()[0]},
             "estimate_error": self.errors.summary(), "estimate_error_airborne": self.errors_airborne.summary(),
-            "estimate_lag_min_s": self.lag_min,
+            "estimate_lag_min_s": self.lag_min, "ready_to_arm_at_s": self.ready_at,
             "gripper": [{"t": e.t, "kind": e.kind, "object": e.held} for e in self.gripper_events],
             "touchdowns": [{"t": t, "speed_m_s": v} for t, v in sim.touchdowns],
             "held_at_end": sim.held_object,
@@ -596,8 +606,8 @@ def cmd_sitl_bridge(args: argparse.Namespace) -> int:
             if session.firmware is not None:
                 out(f"firmware: PID {session.firmware.pid}, instance {instance}, console {session.firmware.console}")
             mission_text = str(path) if args.example is None else f"--example {args.example}"
-            out("second terminal, once the firmware is ready (ArduPilot: 'EKF3 IMU0 is using ...'; PX4: 'Ready "
-                "for takeoff'):")
+            out("second terminal, once the firmware is ready (ArduPilot: the bridge prints 'firmware ready to "
+                "arm', about 25 s of simulated time after boot; PX4: 'Ready for takeoff' in its console, about 10 s):")
             out(f"  {_runner_command(mission_text, cfg, instance)}")
             session.run(out)
         except (SitlError, OSError) as exc:

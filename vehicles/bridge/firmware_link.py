@@ -34,6 +34,8 @@ from pymavlink.dialects.v20 import all as mavlink
 
 COMPONENT = mavlink.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY
 STREAMS = (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION)
+STATUS_STREAM = (mavlink.MAVLINK_MSG_ID_SYS_STATUS, 2.0)
+"""SYS_STATUS at 2 Hz on this link: its pre-arm bit says when the firmware would arm."""
 STREAM_RATE_HZ = 50.0
 ORIGIN_EVERY_S = 0.1
 """The origin is sent this often [s, host time] until the firmware reports it with its estimator
@@ -58,11 +60,13 @@ class Estimate:
 class FirmwareLink:
     """``url``: a pymavlink URL of one of the firmware's MAVLink ports; ``target_system``: the
     firmware's system id; ``origin``: where the world's origin is (None: leave the estimator's
-    origin alone); ``on_estimate``: hears every estimate, ``on_text`` every STATUSTEXT (both from
-    the link's reader thread)."""
+    origin alone); ``on_estimate``: hears every estimate, ``on_text`` every STATUSTEXT,
+    ``on_ready`` each time the firmware's pre-arm checks start passing (all from the link's reader
+    thread)."""
 
     def __init__(self, url: str, target_system: int, on_estimate: Callable[[Estimate], None] | None = None,
-                 origin: GeoOrigin | None = None, on_text: Callable[[str], None] | None = None) -> None:
+                 origin: GeoOrigin | None = None, on_text: Callable[[str], None] | None = None,
+                 on_ready: Callable[[], None] | None = None) -> None:
         self.url = url
         self.target_system = target_system
         self.origin = origin
@@ -83,6 +87,9 @@ class FirmwareLink:
         self.origin_confirmed = False
         self.home_confirmed = False
         self.estimates = 0
+        self.ready_to_arm = False
+        """The firmware reports its pre-arm checks passing (SYS_STATUS, MAV_SYS_STATUS_PREARM_CHECK)."""
+        self.on_ready = on_ready
         self.vision_sent = 0
         self.texts: list[str] = []
 
@@ -127,9 +134,9 @@ class FirmwareLink:
                                                      msg_id, 0, 0, 0, 0, 0, 0))
 
     def _request_streams(self) -> None:
-        for msg_id in STREAMS:
+        for msg_id, rate_hz in (*((m, STREAM_RATE_HZ) for m in STREAMS), STATUS_STREAM):
             self._send(self.conn.mav.command_long_encode(self.target_system, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
-                                                         0, msg_id, 1e6 / STREAM_RATE_HZ, 0, 0, 0, 0, 0))
+                                                         0, msg_id, 1e6 / rate_hz, 0, 0, 0, 0, 0))
 
     def read_params(self, names: Sequence[str], timeout_s: float = 5.0) -> dict[str, float]:
         """The values of ``names`` the firmware reports (missing ones are left out)."""
@@ -189,6 +196,12 @@ class FirmwareLink:
                 self.origin_confirmed = True
         elif kind == "HOME_POSITION":
             self.home_confirmed = True
+        elif kind == "SYS_STATUS" and msg.get_srcComponent() == 1:
+            bit = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+            ready = bool(msg.onboard_control_sensors_present & bit) and bool(msg.onboard_control_sensors_health & bit)
+            if ready and not self.ready_to_arm and self.on_ready is not None:
+                self.on_ready()
+            self.ready_to_arm = ready
         elif kind == "PARAM_VALUE":
             with self._params_cond:
                 self._params[str(msg.param_id)] = float(msg.param_value)
