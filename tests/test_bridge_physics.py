@@ -16,7 +16,7 @@ from aeromanip.controller.vec3 import ZERO, Vec3, normalized
 from aeromanip.mission.mission_file import example_path, load_mission
 from aeromanip.mission.sim_setup import mission_simulator
 from aeromanip.vehicles.bridge.physics import BridgePhysics, GripperOutput
-from aeromanip.vehicles.bridge.sensors import IMU_GAZEBO_IRIS, ImuSynth, MocapParams, MocapSynth
+from aeromanip.vehicles.bridge.sensors import IMU_GAZEBO_IRIS, ImuSynth, MocapParams, MocapSynth, density_ratio
 from aeromanip.vehicles.bridge.thrust_curve import ThrustCurve, hover_fraction
 from aeromanip.vehicles.dynamics import load_preset
 from aeromanip.vehicles.mavlink.frames import euler_ned_frd, flu_to_frd
@@ -126,6 +126,27 @@ def test_the_hover_output_carries_the_weight_and_a_little_more_lifts_off() -> No
     for _ in range(300):
         ph.step([ph.curve.output_for(hover * 1.05)] * 4, H)
     assert not ph.truth().resting and ph.truth().state.quad_pos[2] > 0.45
+
+
+def test_rotors_lose_the_thrust_the_thinner_air_takes_and_ardupilot_compensation_gives_it_back() -> None:
+    """ISA densities (U.S. Standard Atmosphere 1976, kg/m^3 at 500, 1000, 2000 m over 1.2250); at
+    ArduPilot's field (584 m) the rotors make 5.5 % less thrust, and ArduPilot's outputs scaled by
+    1 / the density ratio (AP_MotorsMulticopter's compensation) carry the weight at the hover
+    throttle of sea level (the MOT_THST_HOVER the bridge sets)."""
+    assert density_ratio(0.0) == 1.0
+    for altitude, density in ((500.0, 1.1673), (1000.0, 1.1117), (2000.0, 1.0066)):
+        assert density_ratio(altitude) == pytest.approx(density / 1.2250, rel=2e-3)
+    ratio = density_ratio(584.0)
+    assert ratio == pytest.approx(0.945, abs=1e-3)
+    sea = pick_and_place_physics()
+    thin = BridgePhysics(sea.sim, sea.curve, sea.gripper, air_density_ratio=ratio)
+    assert thin.thrust_commands([1.0] * 4) == pytest.approx([ratio * t for t in sea.thrust_commands([1.0] * 4)])
+    vehicle = sea.sim.plant.vehicle
+    weight = vehicle.total_mass * vehicle.gravity
+    hover = hover_fraction(weight, 4, sea.thrust_max)
+    assert sum(thin.thrust_commands([thin.curve.output_for(hover / ratio)] * 4)) == pytest.approx(weight, rel=1e-12)
+    with pytest.raises(ValueError, match="air density ratio"):
+        BridgePhysics(sea.sim, sea.curve, sea.gripper, air_density_ratio=0.0)
 
 
 def test_touchdown_on_the_stand_stops_the_vehicle_and_the_accelerometer_sees_the_impact() -> None:

@@ -59,6 +59,7 @@ from aeromanip.vehicles.bridge.sensors import (
     ZURICH_FIELD,
     MocapParams,
     MocapSynth,
+    density_ratio,
 )
 from aeromanip.vehicles.bridge.thrust_curve import ThrustCurve, hover_fraction
 from aeromanip.vehicles.bridge.truth import ErrorStats, TruthHistory
@@ -79,7 +80,9 @@ from aeromanip.vehicles.sitl import (
 ARDUPILOT_ORIGIN = GeoOrigin(ARDUPILOT_HOME[0], ARDUPILOT_HOME[1], ARDUPILOT_HOME[2])
 """The world's origin on Earth with ArduPilot: its SITL test field (CMAC)."""
 PX4_ORIGIN = GeoOrigin(47.397742, 8.545594, 488.0)
-"""The world's origin on Earth with PX4: its default SITL site (Zurich)."""
+"""The world's origin on Earth with PX4: its default SITL site (Zurich). PX4 does not scale its
+outputs by the air density, and its physics' rotors make their sea-level thrust (its barometer
+alone reads the altitude); with ArduPilot, which does, the rotors lose the thrust the air takes."""
 THRUST_EXPO = 0.65
 """The physics' thrust curve (ArduPilot's default MOT_THST_EXPO; PX4's THR_MDL_FAC set to it)."""
 ARDUPILOT_SPIN = (0.15, 0.95)
@@ -204,7 +207,11 @@ def _physics(mission: Mission, cfg: BridgeConfig, on_gripper: Callable[[GripperE
     sim = mission_simulator(mission, cfg.seed, turbulence=cfg.turbulence)
     motors = sim.dynamics.motors
     assert motors is not None
+    density = 1.0
     if cfg.autopilot == "ardupilot":
+        # ArduPilot scales its outputs by 1 / the air density ratio of its barometric altitude
+        # (AP_MotorsMulticopter's compensation gain): the rotors must lose that thrust for real
+        density = density_ratio(ARDUPILOT_ORIGIN.altitude_m + mission.world.home[2])
         curve = ThrustCurve(THRUST_EXPO, *ARDUPILOT_SPIN)
         mid = (ARDUPILOT_GRIP_GRAB_US + ARDUPILOT_GRIP_RELEASE_US) / 2.0
         gripper = GripperOutput(closed_at=(ARDUPILOT_GRIP_GRAB_US + mid) / 2.0,
@@ -213,9 +220,10 @@ def _physics(mission: Mission, cfg: BridgeConfig, on_gripper: Callable[[GripperE
         curve = ThrustCurve(THRUST_EXPO)
         gripper = GripperOutput(closed_at=0.5, open_at=-0.5)
     vehicle = mission.vehicle.to_params(0.0)
+    # at sea level's full thrust: ArduPilot's compensation makes up for the thinner air itself
     hover = hover_fraction(vehicle.total_mass * vehicle.gravity, MOTOR_COUNT, motors.thrust_max)
     facts = PhysicsFacts(motors, curve, hover, sim.physics_step, mission.world.home[2])
-    return BridgePhysics(sim, curve, gripper, on_gripper), facts
+    return BridgePhysics(sim, curve, gripper, on_gripper, density), facts
 
 
 def _firmware_params(cfg: BridgeConfig, facts: PhysicsFacts) -> dict[str, Param]:
@@ -437,8 +445,7 @@ class BridgeSession:
             elif kind == "ready":
                 if self.ready_at is None:
                     self.ready_at = item
-                    print_line(f"firmware ready to arm (its pre-arm checks pass) at t = {item:.1f} s: start the "
-                                           "second terminal's run now")
+                    print_line(f"firmware: pre-arm checks pass at t = {item:.1f} s")
             elif kind == "estimate":
                 t, truth, state = item
                 last_estimate_wall = time.monotonic()
@@ -606,8 +613,8 @@ def cmd_sitl_bridge(args: argparse.Namespace) -> int:
             if session.firmware is not None:
                 out(f"firmware: PID {session.firmware.pid}, instance {instance}, console {session.firmware.console}")
             mission_text = str(path) if args.example is None else f"--example {args.example}"
-            out("second terminal, once the firmware is ready (ArduPilot: the bridge prints 'firmware ready to "
-                "arm', about 25 s of simulated time after boot; PX4: 'Ready for takeoff' in its console, about 10 s):")
+            out("second terminal, once the firmware is ready (ArduPilot: a status line at t = 30 s or later, its IMU "
+                "consistency checks want about 25 s; PX4: 'Ready for takeoff' in its console, about 10 s):")
             out(f"  {_runner_command(mission_text, cfg, instance)}")
             session.run(out)
         except (SitlError, OSError) as exc:

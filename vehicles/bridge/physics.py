@@ -71,17 +71,22 @@ class Truth:
 
 class BridgePhysics:
     """``sim`` (rigid_body dynamics) driven by normalised motor outputs through ``curve`` and by a
-    gripper output read through ``gripper``. ``on_gripper`` hears every gripper change."""
+    gripper output read through ``gripper``. ``on_gripper`` hears every gripper change.
+    ``air_density_ratio``: the air's density over sea level's, by which the rotors' thrust scales
+    (the motors' ``thrust_max`` is at sea level)."""
 
     def __init__(self, sim: SimulatedVehicle, curve: ThrustCurve, gripper: GripperOutput,
-                 on_gripper: Callable[[GripperEvent], None] | None = None) -> None:
+                 on_gripper: Callable[[GripperEvent], None] | None = None, air_density_ratio: float = 1.0) -> None:
         motors = sim.dynamics.motors
         if motors is None:
             raise ValueError("dynamics: the bridge needs rigid_body dynamics (a preset such as iris)")
         self.sim = sim
         self.curve = curve
         self.gripper = gripper
-        self.thrust_max = motors.thrust_max
+        if not 0.3 < air_density_ratio <= 1.5:
+            raise ValueError(f"air density ratio: expected 0.3 .. 1.5, got {air_density_ratio}")
+        self.thrust_max = motors.thrust_max * air_density_ratio
+        """Full thrust of one rotor [N] in this air."""
         self.gripper_closed = False
         self._on_gripper = on_gripper
         self.gripper_events: list[GripperEvent] = []

@@ -122,6 +122,13 @@ def pressure_pa(altitude_msl_m: float) -> float:
     return _P0_PA / (_T0_K / (_T0_K - _LAPSE_K_M * altitude_msl_m)) ** 5.256
 
 
+def density_ratio(altitude_msl_m: float) -> float:
+    """ISA air density at ``altitude_msl_m`` over its sea-level value (ideal gas: the pressure
+    ratio over the temperature ratio): 0.945 at ArduPilot's SITL field (584 m)."""
+    temperature_k = _T0_K - _LAPSE_K_M * altitude_msl_m
+    return pressure_pa(altitude_msl_m) / _P0_PA * _T0_K / temperature_k
+
+
 def temperature_c(altitude_msl_m: float) -> float:
     """ISA temperature [degC] at ``altitude_msl_m``."""
     return _T0_K - _LAPSE_K_M * altitude_msl_m - 273.15
