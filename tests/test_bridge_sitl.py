@@ -23,7 +23,6 @@ import os
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -223,9 +222,10 @@ def test_pick_and_place_in_the_firmware_position_mode(firmware: tuple[str, Path]
 @pytest.mark.sitl_long
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="issue 9 (the MAVLink backends against the real firmware): PX4 is refused "
-                   "at pre-flight (MPC_USE_HTE: could not be read); on ArduPilot the lift check misses the 0.3 kg box "
-                   "it holds (estimate moved 0.03 N) or, once held, the vehicle with the box oscillates out of the "
-                   "geofence in GUIDED_NOGPS (ArduPilot's own GUIDED holds it within 1 cm)")
+                   "at pre-flight (MPC_USE_HTE: could not be read from the autopilot); on ArduPilot the box is grasped "
+                   "and the lift check passes, then the vehicle with the box, flown by our controller in GUIDED_NOGPS, "
+                   "oscillates out of the geofence in the ascent (peak error 65 cm; ArduPilot's own GUIDED carries and "
+                   "places it, test above)")
 def test_shipped_pick_and_place_through_aeromanip_run(firmware: tuple[str, Path], tmp_path: Path) -> None:
     """``aeromanip sitl-bridge --launch`` and ``aeromanip run --backend mavlink`` as a user runs
     them: the mission succeeds, placement <= 3 cm by the runner's summary and by the truth."""
@@ -241,9 +241,11 @@ def test_shipped_pick_and_place_through_aeromanip_run(firmware: tuple[str, Path]
         for line in bridge.stdout:
             if line.startswith("  aeromanip run "):
                 command = line.split()
+            # as the bridge says: ArduPilot arms from about 25 s (its IMU consistency checks)
+            elif command is not None and line.startswith("t = ") and float(line.split()[2]) >= 30.0:
                 break
         assert command is not None
-        time.sleep(10.0)  # the firmware's estimator settles (mocap: a few seconds)
+        threading.Thread(target=bridge.stdout.read, daemon=True).start()  # keep the pipe drained
         run = subprocess.run([sys.executable, "-m", "aeromanip", *command[1:], "--json", str(run_json),
                               "--log", str(tmp_path / "run.mcap")], capture_output=True, text=True, timeout=400)
         assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-2000:]
