@@ -175,7 +175,7 @@ def test_pick_and_place_in_the_firmware_position_mode(firmware: tuple[str, Path]
     """The shipped mission's task flown by the firmware's own position control over pymavlink:
     the box is captured when the gripper output closes, the vehicle carries it (heavier for real)
     and the box ends within the target's placement tolerance (5 cm; truth: the firmware's own
-    position control, not ours, places it: measured ArduPilot 4.4 cm in the ground gusts, PX4
+    position control, not ours, places it: measured ArduPilot 4.4-4.5 cm in the ground gusts, PX4
     0.8 cm without them); the vehicle lands at home. (The link tip is held 2 cm above the box and the drop
     point, inside the 5 cm capture radius: touching the pad would stop the vehicle where it
     touched. PX4 flies it without the mission's ground-effect gusts: in them its position hold
