@@ -8,7 +8,8 @@ the real firmware. Ports, as each firmware assigns them for instance ``i``:
 - ArduPilot: MAVLink on TCP ``5760 + 10 i`` (SERIAL0), ``5762 + 10 i``, ``5763 + 10 i``; with
   ``--model JSON:HOST`` it sends its servo outputs to UDP ``9002 + 10 i``.
 - PX4: the onboard (API) link sends from UDP ``14580 + i`` to ``127.0.0.1:14540 + i``; the ground
-  station link listens on UDP ``18570 + i``.
+  station link listens on UDP ``18570 + i``; without SIH (``simulator="none"``, e.g. the airframe
+  10016 ``none_iris``) it connects to an external simulator on TCP ``4560 + i``.
 """
 
 from __future__ import annotations
@@ -32,6 +33,13 @@ PX4_ENV = "AEROMANIP_PX4_SITL"
 
 ARDUPILOT_HOME = (-35.363261, 149.165230, 584.0, 353.0)
 """ArduPilot's test field (CMAC): latitude, longitude [deg], altitude [m], heading [deg]."""
+
+ARDUPILOT_PORTS: tuple[tuple[int, int], ...] = ((5760, socket.SOCK_STREAM), (5762, socket.SOCK_STREAM),
+                                                (5763, socket.SOCK_STREAM), (9002, socket.SOCK_DGRAM))
+"""(base port, kind) of an ArduPilot instance; instance ``i`` adds ``10 i``."""
+PX4_PORTS: tuple[tuple[int, int], ...] = ((14540, socket.SOCK_DGRAM), (14580, socket.SOCK_DGRAM),
+                                          (18570, socket.SOCK_DGRAM), (4560, socket.SOCK_STREAM))
+"""(base port, kind) of a PX4 instance; instance ``i`` adds ``i``."""
 
 
 class SitlError(RuntimeError):
@@ -114,6 +122,16 @@ class FirmwareProcess:
         self.stop()
 
 
+def free_ardupilot_instance() -> int:
+    """An ArduPilot instance number whose ports are all free."""
+    return free_instance(ARDUPILOT_PORTS, 10)
+
+
+def free_px4_instance() -> int:
+    """A PX4 instance number whose ports are all free."""
+    return free_instance(PX4_PORTS, 1, first=1)
+
+
 def _workdir(prefix: str, workdir: str | os.PathLike[str] | None) -> Path:
     if workdir is not None:
         path = Path(workdir)
@@ -123,7 +141,7 @@ def _workdir(prefix: str, workdir: str | os.PathLike[str] | None) -> Path:
 
 
 def _write_params(path: Path, params: Mapping[str, float]) -> None:
-    path.write_text("".join(f"{k} {v:g}\n" for k, v in params.items()), encoding="ascii")
+    path.write_text("".join(f"{k} {v:.10g}\n" for k, v in params.items()), encoding="ascii")
 
 
 def start_ardupilot(
@@ -137,17 +155,18 @@ def start_ardupilot(
     instance: int | None = None,
     workdir: str | os.PathLike[str] | None = None,
     keep: bool = False,
+    wait_for_connection: bool = True,
 ) -> FirmwareProcess:
     """Start ArduPilot Copter SITL: ``--model`` (``+``, ``X``, or ``JSON:HOST`` for external physics),
     ``--speedup``, parameter defaults files (e.g. the build's ``copter.parm``) then ``params`` on
     top, the ``home`` (lat, lon, alt, heading). Returns once the process runs; its MAVLink URL is
-    ``tcp:127.0.0.1:5760+10i`` (it waits for that connection before it boots the vehicle)."""
+    ``tcp:127.0.0.1:5760+10i``; it waits for that connection before it boots the vehicle unless
+    ``wait_for_connection`` is False (SERIAL0 then accepts a connection at any time)."""
     exe = Path(binary)
     if not exe.is_file() or not os.access(exe, os.X_OK):
         raise SitlError(f"{exe}: not an executable ArduPilot SITL binary (arducopter)")
     if instance is None:
-        instance = free_instance(((5760, socket.SOCK_STREAM), (5762, socket.SOCK_STREAM),
-                                  (5763, socket.SOCK_STREAM), (9002, socket.SOCK_DGRAM)), 10)
+        instance = free_ardupilot_instance()
     wd = _workdir("aeromanip-ardupilot-", workdir)
     files = [str(Path(d).resolve()) for d in defaults]
     if params:
@@ -155,9 +174,11 @@ def start_ardupilot(
         _write_params(extra, params)
         files.append(str(extra))
     cmd = [str(exe.resolve()), "--model", model, "--speedup", f"{speedup:g}", "-I", str(instance),
-           "--home", ",".join(f"{x:g}" for x in home)]
+           "--home", ",".join(f"{x:.10g}" for x in home)]
     if files:
         cmd += ["--defaults", ",".join(files)]
+    if not wait_for_connection:
+        cmd += ["--serial0", "tcp:0"]
     console = wd / "console.log"
     with open(console, "wb") as out:
         proc = subprocess.Popen(cmd, cwd=wd, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
@@ -195,20 +216,23 @@ def start_px4(
     model: str = "sihsim_quadx",
     speed_factor: float = 1.0,
     env: Mapping[str, str] | None = None,
+    params: Mapping[str, float] | None = None,
     instance: int | None = None,
     workdir: str | os.PathLike[str] | None = None,
     keep: bool = False,
 ) -> FirmwareProcess:
     """Start PX4 SITL from its folder (``bin/px4``, ``etc/``): the airframe ``autostart`` (10040:
-    SIH quadx, PX4's own physics), ``PX4_SIM_SPEED_FACTOR = speed_factor``, with a fresh parameter
-    store in its working directory. Its MAVLink URL for us is ``udpin:127.0.0.1:14540+i`` (the
-    onboard link); wait for ``Ready for takeoff`` in the console before arming."""
+    SIH quadx, PX4's own physics; 10016 ``none_iris`` with ``simulator="none"``,
+    ``model="none_iris"`` for an external simulator on TCP ``4560+i``),
+    ``PX4_SIM_SPEED_FACTOR = speed_factor``, ``params`` set at boot (``PX4_PARAM_<NAME>``, applied by
+    the startup script after the airframe's defaults), with a fresh parameter store in its working
+    directory. Its MAVLink URL for us is ``udpin:127.0.0.1:14540+i`` (the onboard link); wait for
+    ``Ready for takeoff`` in the console before arming."""
     root = Path(px4_root).resolve()
     if not (root / "etc").is_dir():
         raise SitlError(f"{root}: not a PX4 SITL folder (expected bin/px4 and etc/)")
     if instance is None:
-        instance = free_instance(((14540, socket.SOCK_DGRAM), (14580, socket.SOCK_DGRAM),
-                                  (18570, socket.SOCK_DGRAM), (4560, socket.SOCK_STREAM)), 1, first=1)
+        instance = free_px4_instance()
     wd = _workdir("aeromanip-px4-", workdir)
     bindir = px4_bin_farm(root, wd / "farm")
     full_env = dict(os.environ)
@@ -217,6 +241,8 @@ def start_px4(
     full_env["PATH"] = f"{bindir}{os.pathsep}{full_env.get('PATH', '')}"
     if env:
         full_env.update(env)
+    for name, value in (params or {}).items():
+        full_env[f"PX4_PARAM_{name}"] = f"{value:.10g}"
     console = wd / "console.log"
     run = wd / "run"
     run.mkdir(exist_ok=True)
@@ -226,4 +252,4 @@ def start_px4(
         proc = subprocess.Popen(cmd, cwd=run, env=full_env, stdout=out, stderr=subprocess.STDOUT,
                                 start_new_session=True)
     return FirmwareProcess("px4", proc, wd, console, f"udpin:127.0.0.1:{14540 + instance}", instance, keep,
-                           {"gcs_port": str(18570 + instance)})
+                           {"gcs_port": str(18570 + instance), "simulator_port": str(4560 + instance)})
