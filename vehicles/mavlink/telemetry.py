@@ -88,31 +88,89 @@ class RateMeter:
 
 
 class VehicleClock:
-    """The vehicle's clock seen from the host: the latest vehicle timestamp of the attitude stream
-    extrapolated at the observed rate (vehicle seconds per host second over the last few
-    seconds), never decreasing. Not thread-safe: the owner locks."""
+    """The vehicle's clock seen from the host, from ONE stream's vehicle timestamps (the backends
+    feed it the attitude stream's: ATTITUDE_QUATERNION.time_boot_ms, or MAVSDK's attitude stamp).
+
+    Robust to what real links deliver (measured on PX4: ATTITUDE_TARGET re-sent with a frozen
+    stamp, SCALED_PRESSURE ~190 ms late; on a loaded host any message can be late):
+
+    - a stamp not newer than the newest one is ignored (a repeat, or a late arrival out of order);
+      one more than ``REBOOT_BACKSTEP_S`` older restarts the clock (the vehicle rebooted);
+    - the rate (vehicle seconds per host second) is the slope between the least delayed sample of
+      each half of the last ``WINDOW_S`` seconds, clamped to [``MIN_SCALE``, ``MAX_SCALE``]: a late
+      arrival lies below the line through the timely ones and never decides it;
+    - "now" is the newest *least delayed* mapping: the largest ``v_i + (host - h_i) scale`` over
+      the last ``FRESH_S`` seconds of samples, so a late sample does not drag the clock back,
+      extrapolated (it keeps running when the stream stalls: the stale-state checks then fire).
+
+    ``now()`` never decreases. Not thread-safe: the owner locks."""
+
+    WINDOW_S = 4.0
+    FRESH_S = 1.0
+    MIN_SCALE = 0.05
+    MAX_SCALE = 100.0
+    REBOOT_BACKSTEP_S = 1.0
+    REFIT_S = 0.1
+    """Host seconds between two fits of the rate and the freshest mapping (in between a new
+    sample can only move the mapping forward)."""
 
     def __init__(self) -> None:
-        self._samples: deque[tuple[float, float]] = deque(maxlen=400)
+        self._samples: deque[tuple[float, float]] = deque(maxlen=4000)
         self._t0 = time.monotonic()
         self._last = 0.0
+        self._scale = 1.0
+        self._offset: float | None = None
+        """Vehicle time at host time 0 of the freshest mapping (``v - h * scale``)."""
+        self.ignored = 0
+        """Samples ignored as repeated or out of order."""
+        self._fitted_at = -1e9
 
     def observe(self, host: float, vehicle_s: float) -> None:
+        if self._samples:
+            newest = self._samples[-1][1]
+            if vehicle_s <= newest:
+                if vehicle_s < newest - self.REBOOT_BACKSTEP_S:
+                    self._samples.clear()  # a reboot: a new clock
+                    self._offset, self._fitted_at = None, -1e9
+                else:
+                    self.ignored += 1
+                    return
         self._samples.append((host, vehicle_s))
+        while self._samples and host - self._samples[0][0] > self.WINDOW_S:
+            self._samples.popleft()
+        if self._offset is not None and host - self._fitted_at < self.REFIT_S:
+            self._offset = max(self._offset, vehicle_s - self._scale * host)
+            return
+        self._fitted_at = host
+        self._fit()
+
+    def _fit(self) -> None:
+        samples = self._samples
+        h_last = samples[-1][0]
+        span = h_last - samples[0][0]
+        if span > 0.5 and len(samples) >= 4:
+            mid = samples[0][0] + 0.5 * span
+            early = [s for s in samples if s[0] <= mid]
+            late = [s for s in samples if s[0] > mid]
+            scale = self._scale
+            ha, va = max(early, key=lambda s: s[1] - scale * s[0])
+            hb, vb = max(late, key=lambda s: s[1] - scale * s[0])
+            if hb - ha > 0.25:
+                self._scale = min(self.MAX_SCALE, max(self.MIN_SCALE, (vb - va) / (hb - ha)))
+        scale = self._scale
+        fresh = [s for s in samples if h_last - s[0] <= self.FRESH_S]
+        self._offset = max(v - scale * h for h, v in fresh)
 
     @property
     def scale(self) -> float:
-        if len(self._samples) < 2 or self._samples[-1][0] - self._samples[0][0] <= 0.5:
-            return 1.0
-        (h0, v0), (h1, v1) = self._samples[0], self._samples[-1]
-        return (v1 - v0) / (h1 - h0)
+        """Vehicle seconds per host second (1 until the stream has run for half a second)."""
+        return self._scale
 
     def at(self, host: float) -> float:
         """Vehicle time at host time ``host`` (host seconds since creation before any sample)."""
-        if not self._samples:
+        if self._offset is None:
             return host - self._t0
-        h1, v1 = self._samples[-1]
-        return v1 + (host - h1) * self.scale
+        return self._offset + host * self._scale
 
     def now(self) -> float:
         self._last = max(self._last, self.at(time.monotonic()))
