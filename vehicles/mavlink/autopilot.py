@@ -32,7 +32,11 @@ MAV_TYPE_QUADROTOR = 2
 MAV_TYPE_GCS = 6
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_PARAM_TYPE_UINT8 = 1
 MAV_PARAM_TYPE_INT8 = 2
+MAV_PARAM_TYPE_UINT16 = 3
+MAV_PARAM_TYPE_INT16 = 4
+MAV_PARAM_TYPE_UINT32 = 5
 MAV_PARAM_TYPE_INT32 = 6
 MAV_PARAM_TYPE_REAL32 = 9
 FORCE_ARM_MAGIC = 21196
@@ -47,6 +51,10 @@ TYPEMASK_THROTTLE_IGNORE = 64
 TYPEMASK_ATTITUDE_IGNORE = 128
 RATES_AND_THRUST_TYPE_MASK = TYPEMASK_ATTITUDE_IGNORE
 """type_mask 128: attitude ignored; body rates (FRD, rad/s) and normalised thrust used."""
+
+INTEGER_PARAM_TYPES = frozenset({MAV_PARAM_TYPE_UINT8, MAV_PARAM_TYPE_INT8, MAV_PARAM_TYPE_UINT16,
+                                  MAV_PARAM_TYPE_INT16, MAV_PARAM_TYPE_UINT32, MAV_PARAM_TYPE_INT32})
+"""MAV_PARAM_TYPE values of integer parameters (the rest, REAL32/REAL64, are floats)."""
 
 GUID_OPTIONS_THRUST_BIT = 8
 """GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET thrust is thrust, not a climb rate."""
@@ -125,14 +133,14 @@ def custom_mode_from_set_mode(autopilot: AutopilotName, param2: float, param3: f
 def encode_param_value(autopilot: AutopilotName, value: float, param_type: int) -> float:
     """The float put in PARAM_VALUE/PARAM_SET's ``param_value``: PX4 copies integer bits into the
     float (byte-wise encoding); ArduPilot casts (C-style)."""
-    if autopilot == "px4" and param_type == MAV_PARAM_TYPE_INT32:
+    if autopilot == "px4" and param_type in INTEGER_PARAM_TYPES:
         return struct.unpack("<f", struct.pack("<i", int(value)))[0]
     return float(value)
 
 
 def decode_param_value(autopilot: AutopilotName, raw: float, param_type: int) -> float:
     """The parameter's value from ``param_value`` (inverse of :func:`encode_param_value`)."""
-    if autopilot == "px4" and param_type == MAV_PARAM_TYPE_INT32:
+    if autopilot == "px4" and param_type in INTEGER_PARAM_TYPES:
         return float(struct.unpack("<i", struct.pack("<f", raw))[0])
     return float(raw)
 
@@ -140,13 +148,17 @@ def decode_param_value(autopilot: AutopilotName, raw: float, param_type: int) ->
 # -- profiles ----------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ParamSpec:
-    """A parameter the backends read or the sim vehicle serves: its MAVLink type and the value it
-    has on a stock autopilot and on one configured for this project."""
+    """A parameter the backends read or the sim vehicle serves: its MAVLink type (what the
+    checked firmware reports in PARAM_VALUE; the backends read and set each parameter with the
+    type the vehicle reports, this one is the sim vehicle's), the value it has on a stock
+    autopilot and on one configured for this project, and whether a firmware may lack it
+    (``optional``: a missing one is a warning, not a refusal)."""
 
     name: str
     param_type: int
     stock: float
     configured: float
+    optional: bool = False
 
 
 @dataclass(frozen=True)
@@ -156,7 +168,9 @@ class AutopilotProfile:
     control_modes: modes in which SET_ATTITUDE_TARGET is obeyed; control_mode: the one the backend
     selects; hold_mode / land_mode: the failsafe actions; hover_param: the hover-thrust
     calibration; timeout_param: setpoint-loss timeout [s]; stream_before_mode_s: how long the
-    stream must already run before the control mode is accepted.
+    stream must already run before the control mode is accepted; gripper_texts: the STATUSTEXT
+    with which the autopilot reports that its gripper has grabbed / released (None: it reports
+    nothing but the COMMAND_ACK); checked_versions: the firmware this profile was checked against.
     """
 
     name: AutopilotName
@@ -169,6 +183,8 @@ class AutopilotProfile:
     timeout_param: str
     stream_before_mode_s: float
     params: tuple[ParamSpec, ...]
+    gripper_texts: tuple[str, str] | None = None
+    checked_versions: str = ""
 
     def param(self, name: str) -> ParamSpec:
         for spec in self.params:
@@ -186,7 +202,7 @@ class AutopilotProfile:
         return tuple(p.name for p in self.params)
 
 
-_I8, _I32, _F = MAV_PARAM_TYPE_INT8, MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32
+_I8, _I16, _I32, _F = MAV_PARAM_TYPE_INT8, MAV_PARAM_TYPE_INT16, MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32
 
 ARDUPILOT = AutopilotProfile(
     name="ardupilot",
@@ -203,15 +219,17 @@ ARDUPILOT = AutopilotProfile(
         ParamSpec("ATC_ANGLE_BOOST", _I8, 1, 0),
         ParamSpec("GUID_TIMEOUT", _F, 3.0, 3.0),
         ParamSpec("MOT_THST_HOVER", _F, 0.35, 0.35),
-        ParamSpec("MOT_HOVER_LEARN", _I8, 2, 2),
-        ParamSpec("MOT_SPOOL_TIME", _F, 0.5, 0.5),
-        ParamSpec("WPNAV_SPEED_UP", _F, 250.0, 250.0),
-        ParamSpec("WPNAV_SPEED_DN", _F, 150.0, 150.0),
-        ParamSpec("LAND_SPEED", _F, 50.0, 50.0),
+        ParamSpec("MOT_HOVER_LEARN", _I8, 2, 2, optional=True),
+        ParamSpec("MOT_SPOOL_TIME", _F, 0.5, 0.5, optional=True),
+        ParamSpec("WPNAV_SPEED_UP", _F, 250.0, 250.0, optional=True),
+        ParamSpec("WPNAV_SPEED_DN", _F, 150.0, 150.0, optional=True),
+        ParamSpec("LAND_SPEED", _I16, 50, 50, optional=True),
         ParamSpec("FS_GCS_ENABLE", _I8, 0, 5),
-        ParamSpec("FS_GCS_TIMEOUT", _F, 5.0, 5.0),
-        ParamSpec("SYSID_MYGCS", _I32, 255, 255),
+        ParamSpec("FS_GCS_TIMEOUT", _F, 5.0, 5.0, optional=True),
+        ParamSpec("SYSID_MYGCS", _I16, 255, 255),
     ),
+    gripper_texts=("Gripper load grabbed", "Gripper load released"),
+    checked_versions="ArduCopter 4.7.0-dev (master b449d4b69f87, 2026-02-08), SITL",
 )
 
 PX4 = AutopilotProfile(
@@ -227,11 +245,13 @@ PX4 = AutopilotProfile(
     params=(
         ParamSpec("COM_OF_LOSS_T", _F, 1.0, 1.0),
         ParamSpec("COM_OBL_RC_ACT", _I32, 0, 4),
-        ParamSpec("COM_RCL_EXCEPT", _I32, 0, PX4_RCL_EXCEPT_OFFBOARD_BIT),
+        ParamSpec("COM_RCL_EXCEPT", _I32, 0, PX4_RCL_EXCEPT_OFFBOARD_BIT, optional=True),
+        ParamSpec("NAV_DLL_ACT", _I32, 0, 3, optional=True),
         ParamSpec("MPC_THR_HOVER", _F, 0.5, 0.5),
-        ParamSpec("MPC_USE_HTE", _I32, 1, 1),
-        ParamSpec("MPC_LAND_SPEED", _F, 0.7, 0.7),
+        ParamSpec("MPC_LAND_SPEED", _F, 0.7, 0.7, optional=True),
     ),
+    checked_versions="PX4 main 02e73e3b6f48 (2026-03-02, ~v1.17 alpha), SITL with SIH; MPC_USE_HTE, which older "
+                     "releases have, was removed upstream in 2025 (the hover-thrust estimator is then always used)",
 )
 
 PROFILES: dict[AutopilotName, AutopilotProfile] = {"ardupilot": ARDUPILOT, "px4": PX4}
@@ -256,7 +276,13 @@ def autopilot_from_heartbeat(mav_autopilot: int) -> AutopilotName | None:
 
 # -- pre-arm parameter checks ------------------------------------------------------------------
 MAX_SETPOINT_TIMEOUT_S = 3.0
-"""Longest setpoint-loss timeout accepted: a dead link must not keep a stale command longer."""
+"""Longest setpoint-loss timeout accepted on ArduPilot (GUID_TIMEOUT): a dead link must not keep a
+stale command longer. ArduPilot obeys the last setpoint for the whole timeout."""
+MAX_OFFBOARD_LOSS_S = 1.0
+"""Longest COM_OF_LOSS_T accepted on PX4 (its stock value): PX4 holds the last setpoint that long."""
+PX4_SAFE_OFFBOARD_LOSS_ACTIONS = (4, 5)
+"""COM_OBL_RC_ACT values that stay where the vehicle is (land, hold); the others fall back to a
+return (RTL climbs to RTL_RETURN_ALT: stock 0, position mode, becomes RTL without a pilot)."""
 
 
 @dataclass(frozen=True)
@@ -278,10 +304,13 @@ def check_params(autopilot: AutopilotName, values: Mapping[str, float], gcs_syst
     failsafe quiet only when it equals SYSID_MYGCS).
     """
     prof = profile(autopilot)
-    missing = [name for name in prof.checked_params if name not in values or not math.isfinite(values[name])]
-    findings = [ParamFinding(name, f"{name}: could not be read from the autopilot", True, readable=False)
-                for name in missing]  # fmt: skip
-    have = {k: v for k, v in values.items() if k not in missing}
+    missing = [p for p in prof.params if p.name not in values or not math.isfinite(values[p.name])]
+    findings = [ParamFinding(p.name, f"{p.name}: not on this firmware (optional: not checked)", False, readable=False)
+                if p.optional else
+                ParamFinding(p.name, f"{p.name}: could not be read from the autopilot", True, readable=False)
+                for p in missing]  # fmt: skip
+    missing_names = {p.name for p in missing}
+    have = {k: v for k, v in values.items() if k not in missing_names}
     if autopilot == "ardupilot":
         findings += _check_ardupilot(have, gcs_system_id)
     else:
@@ -333,19 +362,20 @@ def _check_ardupilot(v: Mapping[str, float], gcs_system_id: int) -> list[ParamFi
 
 def _check_px4(v: Mapping[str, float]) -> list[ParamFinding]:
     out: list[ParamFinding] = []
-    if "COM_OF_LOSS_T" in v and not 0.0 < v["COM_OF_LOSS_T"] <= MAX_SETPOINT_TIMEOUT_S:
+    if "COM_OF_LOSS_T" in v and not 0.0 < v["COM_OF_LOSS_T"] <= MAX_OFFBOARD_LOSS_S:
         out.append(ParamFinding(
             "COM_OF_LOSS_T",
             f"COM_OF_LOSS_T = {v['COM_OF_LOSS_T']:g} s: a lost stream must end OFFBOARD within "
-            f"{MAX_SETPOINT_TIMEOUT_S:g} s; set COM_OF_LOSS_T = 1",
+            f"{MAX_OFFBOARD_LOSS_S:g} s; set COM_OF_LOSS_T = 1",
             True, 1.0))  # fmt: skip
     if "COM_OBL_RC_ACT" in v:
         act = int(v["COM_OBL_RC_ACT"])
         action = PX4_OFFBOARD_LOSS_ACTIONS.get(act, f"unknown ({act})")
-        if act not in (0, 1, 3, 4, 5):
+        if act not in PX4_SAFE_OFFBOARD_LOSS_ACTIONS:
             out.append(ParamFinding(
                 "COM_OBL_RC_ACT",
-                f"COM_OBL_RC_ACT = {act}: offboard loss would switch to {action}; set 4 (land) or 5 (hold)",
+                f"COM_OBL_RC_ACT = {act}: offboard loss would switch to {action}, which climbs to the return altitude "
+                "without a pilot; set 4 (land) or 5 (hold)",
                 True, 4.0))  # fmt: skip
     if "MPC_THR_HOVER" in v and not 0.1 <= v["MPC_THR_HOVER"] <= 0.8:
         out.append(ParamFinding(
@@ -359,6 +389,11 @@ def _check_px4(v: Mapping[str, float]) -> list[ParamFinding]:
             f"COM_RCL_EXCEPT = {rcl}: RC loss ends OFFBOARD; without RC set COM_RCL_EXCEPT = "
             f"{rcl | PX4_RCL_EXCEPT_OFFBOARD_BIT}",
             False, float(rcl | PX4_RCL_EXCEPT_OFFBOARD_BIT)))  # fmt: skip
+    if "NAV_DLL_ACT" in v and int(v["NAV_DLL_ACT"]) == 0:
+        out.append(ParamFinding(
+            "NAV_DLL_ACT",
+            "NAV_DLL_ACT = 0: losing the ground station's heartbeats does nothing; set NAV_DLL_ACT = 3 (land)",
+            False, 3.0))  # fmt: skip
     return out
 
 

@@ -133,6 +133,29 @@ def yaw_ned_to_heading_enu(yaw_ned: float) -> float:
     return _wrap(0.5 * math.pi - yaw_ned)
 
 
+def yaw_ned_from_quaternion(q_ned_frd: Quaternion) -> float:
+    """The yaw [rad] (NED: from north, clockwise) of a MAVLink attitude quaternion (FRD -> NED),
+    in (-pi, pi]: the heading of the body's forward axis projected on the horizontal."""
+    w, x, y, z = q_ned_frd
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def heading_enu_from_quaternion(q_ned_frd: Quaternion) -> float:
+    """The controller's heading [rad] (ENU: from east, anticlockwise) of a MAVLink attitude
+    quaternion: PX4's yaw 0 (facing north) is pi/2 here."""
+    return yaw_ned_to_heading_enu(yaw_ned_from_quaternion(q_ned_frd))
+
+
+def level_quaternion_ned(yaw_ned: float) -> Quaternion:
+    """The MAVLink attitude quaternion (FRD -> NED) of a level vehicle facing ``yaw_ned`` [rad]."""
+    return (math.cos(0.5 * yaw_ned), 0.0, 0.0, math.sin(0.5 * yaw_ned))
+
+
+def angle_difference(a: float, b: float) -> float:
+    """``a - b`` wrapped to (-pi, pi] [rad]."""
+    return _wrap(a - b)
+
+
 def _wrap(angle: float) -> float:
     a = math.fmod(angle + math.pi, 2.0 * math.pi)
     if a <= 0.0:
