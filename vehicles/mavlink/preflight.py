@@ -10,12 +10,17 @@ not ready: :attr:`PreflightReport.waiting_for_streams`), never by the message's 
 from __future__ import annotations
 
 import enum
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from aeromanip.controller.vec3 import Vec3
 from aeromanip.vehicles.mavlink import autopilot as ap
-from aeromanip.vehicles.mavlink.frames import HoverCalibration
+from aeromanip.vehicles.mavlink.frames import HoverCalibration, angle_difference
+
+HOME_HORIZONTAL_TOLERANCE_M = 0.3
+HOME_VERTICAL_TOLERANCE_M = 0.15
+HEADING_TOLERANCE_RAD = math.radians(10.0)
 
 
 @dataclass(frozen=True)
@@ -26,7 +31,11 @@ class PreflightLimits:
     check); max_hover_fraction: largest hover thrust / max thrust with that mass;
     geofence_min_enu / geofence_max_enu: box corners in the mission (local ENU) frame [m];
     min_battery_fraction: 0..1 (None: skip); max_heartbeat_age_s, max_state_age_s: freshness;
-    min_rate_fraction: the state streams must arrive at this fraction of the requested rate.
+    min_rate_fraction: the state streams must arrive at this fraction of the requested rate;
+    home_enu / home_heading: where the mission says the vehicle stands and faces (``world.home``,
+    ``world.home_heading``; None: not checked), within ``home_horizontal_m`` / ``home_vertical_m``
+    and ``heading_tolerance_rad``; ground_z: the mission's ground (``world.ground_z``), for the
+    suggestion when the vehicle stands elsewhere.
     """
 
     heaviest_total_mass_kg: float | None = None
@@ -37,12 +46,18 @@ class PreflightLimits:
     max_heartbeat_age_s: float = 2.0
     max_state_age_s: float = 0.25
     min_rate_fraction: float = 0.7
+    home_enu: Vec3 | None = None
+    home_heading: float | None = None
+    ground_z: float = 0.0
+    home_horizontal_m: float = HOME_HORIZONTAL_TOLERANCE_M
+    home_vertical_m: float = HOME_VERTICAL_TOLERANCE_M
+    heading_tolerance_rad: float = HEADING_TOLERANCE_RAD
 
 
 @dataclass(frozen=True)
 class LinkSnapshot:
     """What a backend has observed: ages [s] (None: never received), measured stream rates [Hz],
-    the position in the mission frame, the battery, the parameters read."""
+    the position and heading [rad] in the mission frame, the battery, the parameters read."""
 
     heartbeat_age_s: float | None
     position_age_s: float | None
@@ -54,6 +69,7 @@ class LinkSnapshot:
     battery_fraction: float | None
     armed: bool
     params: Mapping[str, float] = field(default_factory=dict)
+    heading_enu: float | None = None
 
 
 class PreflightCode(enum.Enum):
@@ -71,7 +87,8 @@ class PreflightCode(enum.Enum):
     """No battery state received (SYS_STATUS)."""
     BATTERY_LOW = "battery_low"
     PARAM_UNREADABLE = "param_unreadable"
-    """A parameter the checks need could not be read."""
+    """A parameter the checks need could not be read (a warning for an optional one, which a
+    firmware version may lack)."""
     PARAM_VALUE = "param_value"
     """A parameter has a value the backend cannot fly with (``--configure`` may fix it)."""
     PARAM_ADVICE = "param_advice"
@@ -79,6 +96,8 @@ class PreflightCode(enum.Enum):
     THRUST_MARGIN = "thrust_margin"
     GEOFENCE = "geofence"
     """The vehicle stands outside the geofence."""
+    NOT_AT_HOME = "not_at_home"
+    """The vehicle does not stand at ``world.home`` or does not face ``world.home_heading``."""
     ALREADY_ARMED = "already_armed"
     """The vehicle is armed before the runner arms it (a warning)."""
 
@@ -171,7 +190,8 @@ def preflight_report(
     fixes = {f.name: f.fix for f in findings if f.fix is not None}
     for f in findings:
         if not f.readable:
-            errors.append(PreflightFinding(PreflightCode.PARAM_UNREADABLE, f.message, f.name))
+            found = PreflightFinding(PreflightCode.PARAM_UNREADABLE, f.message, f.name)
+            (errors if f.fatal else warnings).append(found)
         elif f.fatal:
             errors.append(PreflightFinding(PreflightCode.PARAM_VALUE, f.message, f.name))
         else:
@@ -188,6 +208,9 @@ def preflight_report(
             errors.append(PreflightFinding(PreflightCode.GEOFENCE,
                 f"outside the geofence: at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m, fence "
                 f"({lo[0]:g}, {lo[1]:g}, {lo[2]:g})..({hi[0]:g}, {hi[1]:g}, {hi[2]:g}) m"))  # fmt: skip
+    home = home_finding(snap, limits)
+    if home is not None:
+        errors.append(home)
     if limits.min_battery_fraction is not None:
         if snap.battery_fraction is None:
             errors.append(PreflightFinding(PreflightCode.BATTERY_MISSING, "no battery state received (SYS_STATUS)"))
@@ -195,3 +218,38 @@ def preflight_report(
             errors.append(PreflightFinding(PreflightCode.BATTERY_LOW,
                 f"battery at {100 * snap.battery_fraction:.0f} %, below {100 * limits.min_battery_fraction:.0f} %"))
     return PreflightReport(tuple(errors), tuple(warnings), fixes)
+
+
+def home_finding(snap: LinkSnapshot, limits: PreflightLimits) -> PreflightFinding | None:
+    """The vehicle must stand at the mission's home and face its heading (the mission frame is the
+    autopilot's local frame: a vehicle elsewhere would fly the whole mission shifted, a heading off
+    by 90 degrees turns at take-off). One line with the measured values to paste; where the
+    vehicle stands higher or lower than home, a ``ground_z`` that keeps the mission's stand height
+    (home z - ground_z) under the measured home."""
+    if limits.home_enu is None or snap.position_enu is None:
+        return None
+    p, home = snap.position_enu, limits.home_enu
+    off_h = math.hypot(p[0] - home[0], p[1] - home[1])
+    off_v = p[2] - home[2]
+    problems = []
+    if off_h > limits.home_horizontal_m:
+        problems.append(f"{off_h:.2f} m from world.home horizontally (limit {limits.home_horizontal_m:g} m)")
+    if abs(off_v) > limits.home_vertical_m:
+        problems.append(f"{off_v:+.2f} m from it vertically (limit {limits.home_vertical_m:g} m)")
+    heading = snap.heading_enu
+    if limits.home_heading is not None and heading is not None:
+        off_psi = angle_difference(heading, limits.home_heading)
+        if abs(off_psi) > limits.heading_tolerance_rad:
+            problems.append(f"heading {heading:.3f} rad, {math.degrees(off_psi):+.0f} deg from world.home_heading "
+                            f"{limits.home_heading:g} (limit {math.degrees(limits.heading_tolerance_rad):.0f} deg)")
+    if not problems:
+        return None
+    paste = f"home: [{p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}]"
+    if heading is not None:
+        paste += f", home_heading: {heading:.3f}"
+    ground = p[2] - (home[2] - limits.ground_z)
+    if abs(off_v) > limits.home_vertical_m and abs(ground) > 0.005:
+        paste += f", ground_z: {ground:.3f}"
+    return PreflightFinding(PreflightCode.NOT_AT_HOME,
+                            f"not at home: the vehicle stands at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m, "
+                            f"{'; '.join(problems)}: put it there, or set in world: {paste}")
