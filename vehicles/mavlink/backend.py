@@ -1,13 +1,24 @@
 """What the pymavlink and the MAVSDK backends share: the configuration, the telemetry they keep
 (``vehicles/mavlink/telemetry.py``: stamped on arrival with the host clock), the state sample
-and health, the pre-flight snapshot and checks, the setpoint conversion, the flight-mode
-bookkeeping (take-over detection), our side of the command protocol
-(``vehicles/mavlink/commands.py``), the failsafe actions and the landing command.
+and health, the pre-flight snapshot and checks, the setpoint stream (with its ground phase),
+the flight-mode bookkeeping (take-over detection), our side of the command protocol
+(``vehicles/mavlink/commands.py``: modes, arming, streams, the gripper and the landing all go out
+as our own COMMAND_LONG), the stall watchdog, the failsafe actions and the landing command.
 
-A backend feeds the telemetry from its own threads (the pymavlink reader, MAVSDK's callbacks)
-through the ``_on_*`` methods, with values already in MAVLink's units and frames (NED, FRD,
-the quaternion FRD -> NED), and implements the transport: connecting, parameters, sending a
-setpoint and a COMMAND_LONG, arming, entering the control mode, stopping the stream, waiting.
+A backend is a transport: it connects, feeds the telemetry from its own threads (the pymavlink
+reader, the MAVSDK process's messages) through the ``_on_*`` methods, with values already in
+MAVLink's units and frames (NED, FRD, the quaternion FRD -> NED), reads and sets parameters,
+and sends a SET_ATTITUDE_TARGET or a COMMAND_LONG. Neither transport repeats a setpoint on its
+own: a stalled controller starves the stream, the watchdog here commands the safe action, and
+the autopilot's own timeout (GUID_TIMEOUT / COM_OF_LOSS_T) is the last resort. The only repeat
+is while a blocking call (mode, arming, parameters) waits with the stream running: the last
+setpoint is sent again at 20 Hz for at most that wait.
+
+The ground phase (issue: ArduPilot integrates body-rate setpoints into its attitude target while
+the frame still stands on the ground, then jumps at lift-off): from entering the control mode
+until the position has risen ``LIFTOFF_RISE_M`` above where the vehicle stood, the stream carries
+an attitude quaternion (type_mask 7: rates ignored, attitude and thrust used), level at the
+vehicle's current yaw, with the controller's thrust; from lift-off on, body rates (type_mask 128).
 """
 
 from __future__ import annotations
@@ -17,6 +28,7 @@ import enum
 import math
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
@@ -28,8 +40,11 @@ from aeromanip.vehicles.mavlink.frames import (
     HoverCalibration,
     Quaternion,
     attitude_from_quaternion_ned_frd,
+    heading_enu_from_quaternion,
+    level_quaternion_ned,
     ned_to_enu,
     world_rate_to_body_frd,
+    yaw_ned_from_quaternion,
 )
 from aeromanip.vehicles.mavlink.link import GCS_COMPONENT_ID, GCS_SYSTEM_ID, LinkError, mavlink
 from aeromanip.vehicles.mavlink.preflight import (
@@ -55,12 +70,25 @@ measures their rates."""
 PREFLIGHT_RETRY_S = 0.5
 """Pause between two pre-flight checks while the streams are not ready yet."""
 GRIPPER_SETTLE_S = 2.0
-"""Longest wait (host seconds) after an accepted DO_GRIPPER for the reported gripper state to
-settle (closing -> holding / closed empty, or open)."""
+"""Longest wait (host seconds) after an accepted DO_GRIPPER for the vehicle's confirmation: its
+reported gripper state to settle (closing -> holding / closed empty, or open), or ArduPilot's
+STATUSTEXT "Gripper load grabbed" / "released" (0.5-0.6 s after the command in SITL)."""
 FIRST_STATE_WAIT_S = 1.0
 """How long connecting waits for the first position and attitude (the pre-flight checks wait longer)."""
 COMMAND_POLL_S = 0.05
 """Longest pause of a blocking command between two looks at its retransmission timer."""
+KEEPALIVE_PERIOD_S = 0.05
+"""While a blocking call waits with the stream running, the last setpoint goes out this often."""
+STREAM_ACTIVE_S = 0.5
+"""A stream whose last setpoint went out longer ago than this is not kept alive by a wait."""
+LIFTOFF_RISE_M = 0.05
+"""The ground phase ends once the position has risen this far above where the vehicle stood."""
+LAND_HANDOVER_M = 0.3
+"""Height above its landing point at which the mission hands the vehicle to the autopilot's land
+(MAV_CMD_NAV_LAND): ArduPilot disarms 3.5 s after a command at 0.2-0.5 m, PX4 5.5 s after one at
+0.3 m, neither climbs; from our own touchdown ArduPilot's land detector rarely fires in
+GUIDED_NOGPS (7 of 23 landings in SITL) and a plain disarm is refused."""
+STATUSTEXT_KEEP = 50
 
 
 class VehicleError(RuntimeError):
@@ -74,6 +102,16 @@ class SafeAction(enum.Enum):
     HOLD = "hold"
 
 
+class LandedState(enum.IntEnum):
+    """MAV_LANDED_STATE (EXTENDED_SYS_STATE.landed_state)."""
+
+    UNDEFINED = 0
+    ON_GROUND = 1
+    IN_AIR = 2
+    TAKEOFF = 3
+    LANDING = 4
+
+
 @dataclass(frozen=True)
 class MavlinkConfig:
     """How to reach and fly the vehicle.
@@ -84,7 +122,9 @@ class MavlinkConfig:
     autopilot's MOT_THST_HOVER / MPC_THR_HOVER); link_length_m: L; link_message: "LINK_N" to use
     the vehicle's DEBUG_VECT link direction (None: locked joint, link along the thrust);
     signing_key: 32-byte MAVLink 2 key (None: unsigned); max_state_age_s: older samples are
-    stale; ack_timeout_s: wait for COMMAND_ACK / PARAM_VALUE (two attempts share it).
+    stale; ack_timeout_s: wait for COMMAND_ACK / PARAM_VALUE (two attempts share it);
+    stall_s: the watchdog's limit [host s] on the time without a setpoint while the stream runs
+    (None: 25 control periods, at least 0.5 s); safe_action: what the watchdog commands.
     """
 
     url: str
@@ -101,6 +141,8 @@ class MavlinkConfig:
     connect_timeout_s: float = 10.0
     ack_timeout_s: float = 1.5
     max_state_age_s: float = 0.25
+    stall_s: float | None = None
+    safe_action: SafeAction = SafeAction.LAND
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 500.0):
@@ -109,6 +151,17 @@ class MavlinkConfig:
             raise ValueError(f"mass_cal_kg: expected a positive mass, got {self.mass_cal_kg!r}")
         if not self.link_length_m > 0.0:
             raise ValueError(f"link_length_m: expected a positive length, got {self.link_length_m!r}")
+        if self.stall_s is not None and not self.stall_s > 0.0:
+            raise ValueError(f"stall_s: expected a positive time, got {self.stall_s!r}")
+
+    @property
+    def watchdog_stall_s(self) -> float:
+        """The watchdog's stall limit [host s]."""
+        return self.stall_s if self.stall_s is not None else max(0.5, 25.0 / self.rate_hz)
+
+
+AttitudeTarget = tuple[int, Quaternion, Vec3, float]
+"""A SET_ATTITUDE_TARGET's content: type_mask, quaternion FRD -> NED, body rates FRD [rad/s], thrust 0..1."""
 
 
 class MavlinkBackend(abc.ABC):
@@ -127,11 +180,17 @@ class MavlinkBackend(abc.ABC):
         self._link_n: Stamped[Vec3] | None = None
         self._link_w: Stamped[Vec3] | None = None
         self._gripper: Stamped[GripperState] | None = None
+        self._texts: deque[Stamped[str]] = deque(maxlen=STATUSTEXT_KEEP)
+        self._landed: Stamped[LandedState] | None = None
+        self._heartbeat: Stamped[int] | None = None
+        """The autopilot field of the target's last heartbeat, stamped."""
         self._battery: tuple[float | None, float | None] = (None, None)
         self._first_state_host: float | None = None
         self._pos_rate, self._att_rate = RateMeter(), RateMeter()
         self._clock = VehicleClock()
         self._commands = CommandTracker(config.ack_timeout_s / 2.0, attempts=2)
+        self.target_system = 1
+        self.target_component = 1
         self.mode = "UNKNOWN"
         self.armed = False
         self.takeover: str | None = None
@@ -140,17 +199,58 @@ class MavlinkBackend(abc.ABC):
         self._commanded_mode: str | None = None
         self._mode_confirmed = False
         self._streaming = True
+        self._in_control = False
+        self._ground_phase = False
+        self._rest_z: float | None = None
+        self.liftoff_time: float | None = None
+        """Vehicle time at which the ground phase ended (lift-off detected), None before."""
+        self._last_target: AttitudeTarget | None = None
+        self._last_send_host = 0.0
+        self._waits = 0
+        self._failsafe_result: str | None = None
+        self._failsafe_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._watchdog: threading.Thread | None = None
         self.torque_ignored = False
         """Set when a command carried a joint torque (it cannot be sent over MAVLink and was dropped)."""
 
     # -- the transport (each backend) ----------------------------------------------------------
     @abc.abstractmethod
     def _start(self) -> None:
-        """Connect: wait for the autopilot, request or subscribe to the streams, calibrate."""
+        """Connect: wait for the autopilot (then :meth:`_identify`), then :meth:`_request_streams`
+        and :meth:`_calibrate`."""
 
     @abc.abstractmethod
+    def _close_transport(self) -> None:
+        """Stop the transport's threads and release the connection."""
+
+    @abc.abstractmethod
+    def read_params(self, names: Iterable[str], timeout: float | None = None) -> dict[str, float]:
+        """Read parameters; missing ones are left out."""
+
+    @abc.abstractmethod
+    def set_param(self, name: str, value: float) -> float:
+        """Set a parameter (with the type the vehicle reports for it); returns the value it reports."""
+
+    @abc.abstractmethod
+    def _send_attitude_target(self, target: AttitudeTarget) -> None:
+        """Send one SET_ATTITUDE_TARGET to the vehicle."""
+
+    @abc.abstractmethod
+    def _send_command_long(self, request: CommandRequest) -> None: ...
+
+    def _rejected_signatures(self) -> int:
+        return 0
+
     def close(self) -> None:
-        """Stop the backend's threads and release the connection (idempotent)."""
+        """Stop the watchdog and the transport (idempotent)."""
+        self._stop.set()
+        with self._cv:
+            self._cv.notify_all()
+        wd = self._watchdog
+        if wd is not None and wd.is_alive() and wd is not threading.current_thread():
+            wd.join(timeout=3.0)
+        self._close_transport()
 
     def _start_or_close(self) -> None:
         """:meth:`_start`, closing whatever it opened when it fails (the error goes on)."""
@@ -166,45 +266,23 @@ class MavlinkBackend(abc.ABC):
     def __exit__(self, *_exc: object) -> None:
         self.close()
 
-    @abc.abstractmethod
-    def read_params(self, names: Iterable[str], timeout: float | None = None) -> dict[str, float]:
-        """Read parameters; missing ones are left out."""
-
-    @abc.abstractmethod
-    def set_param(self, name: str, value: float) -> float:
-        """Set a parameter; returns the value the vehicle reports."""
-
-    @abc.abstractmethod
-    def enter_control_mode(self, initial: Command, attempts: int = 3) -> None:
-        """Select the mode that obeys the setpoint stream (streaming ``initial`` first if needed)."""
-
-    @abc.abstractmethod
-    def _send_setpoint(self, rates_frd: Vec3, thrust_norm: float) -> None: ...
-
-    @abc.abstractmethod
-    def _send_command_long(self, request: CommandRequest) -> None: ...
-
-    @abc.abstractmethod
-    def _arm_command(self) -> None:
-        """Arm; raises :class:`VehicleError` with the vehicle's reason."""
-
-    @abc.abstractmethod
-    def _stop_stream(self) -> None:
-        """Stop sending setpoints now (the flag is already cleared)."""
-
-    @abc.abstractmethod
-    def _wait(self, predicate: Callable[[], bool], timeout: float) -> bool:
-        """Wait up to ``timeout`` for ``predicate()`` (evaluated under the lock), keeping the
-        backend's obligations meanwhile (pymavlink: the last setpoint repeated; MAVSDK: the
-        watchdog told the loop is not stalled); True when it held."""
-
-    @abc.abstractmethod
-    def _heartbeat_age_s(self, now: float) -> float | None: ...
-
-    def _rejected_signatures(self) -> int:
-        return 0
-
     # -- telemetry in (the backend's threads) --------------------------------------------------
+    def _on_heartbeat(self, src_system: int, src_component: int, mav_type: int, mav_autopilot: int,
+                      base_mode: int, custom: int, host: float) -> None:  # fmt: skip
+        """A HEARTBEAT: the first autopilot's (not a ground station's) becomes the target; its
+        mode and arming state are the vehicle's (the mode from HEARTBEAT on both backends)."""
+        if mav_type == mavlink.MAV_TYPE_GCS or mav_autopilot == mavlink.MAV_AUTOPILOT_INVALID:
+            return
+        with self._cv:
+            if self._heartbeat is None:
+                self.target_system, self.target_component = src_system, src_component
+            if src_system != self.target_system or src_component != self.target_component:
+                return
+            self._heartbeat = Stamped(int(mav_autopilot), host)
+            self._cv.notify_all()
+        found = ap.autopilot_from_heartbeat(mav_autopilot) or self.autopilot
+        self._on_mode(ap.mode_name(found, custom), bool(base_mode & ap.MAV_MODE_FLAG_SAFETY_ARMED))
+
     def _on_position(self, pos_ned: Vec3, vel_ned: Vec3, host: float) -> None:
         with self._cv:
             if self._position is None:
@@ -216,7 +294,7 @@ class MavlinkBackend(abc.ABC):
     def _on_attitude(self, q_ned_frd: Quaternion, rates_frd: Vec3 | None, host: float,
                      vehicle_s: float | None) -> None:  # fmt: skip
         """The attitude (and, where the message has them, the body rates); ``vehicle_s``, its
-        vehicle timestamp, drives the vehicle clock."""
+        vehicle timestamp, is the one stream that drives the vehicle clock."""
         with self._cv:
             self._attitude = Stamped(q_ned_frd, host)
             if rates_frd is not None:
@@ -248,6 +326,20 @@ class MavlinkBackend(abc.ABC):
             return  # not a gripper state: ignored
         with self._cv:
             self._gripper = Stamped(state, host)
+            self._cv.notify_all()
+
+    def _on_statustext(self, text: str, host: float) -> None:
+        with self._cv:
+            self._texts.append(Stamped(text, host))
+            self._cv.notify_all()
+
+    def _on_landed_state(self, state: int, host: float) -> None:
+        try:
+            landed = LandedState(state)
+        except ValueError:
+            return
+        with self._cv:
+            self._landed = Stamped(landed, host)
             self._cv.notify_all()
 
     def _on_battery(self, fraction: float | None, volts: float | None) -> None:
@@ -288,8 +380,8 @@ class MavlinkBackend(abc.ABC):
     # -- clock and state -----------------------------------------------------------------------
     @property
     def time(self) -> float:
-        """The vehicle's clock [s] (attitude timestamps extrapolated at the observed rate, so a sim
-        vehicle running faster than real time paces the runner), non-decreasing."""
+        """The vehicle's clock [s] (the attitude stream's stamps, extrapolated at the observed rate,
+        so a sim vehicle running faster than real time paces the runner), non-decreasing."""
         with self._cv:
             return self._clock.now()
 
@@ -328,6 +420,12 @@ class MavlinkBackend(abc.ABC):
             att = self._attitude
         return IDENTITY if att is None else attitude_from_quaternion_ned_frd(att.value)
 
+    def heading(self) -> float | None:
+        """The vehicle's heading [rad] in the mission frame (ENU: PX4's yaw 0, north, is pi/2)."""
+        with self._cv:
+            att = self._attitude
+        return None if att is None else heading_enu_from_quaternion(att.value)
+
     def health(self) -> Health:
         now = time.monotonic()
         with self._cv:
@@ -338,6 +436,17 @@ class MavlinkBackend(abc.ABC):
         state_age = None if pos is None or att is None else now - min(pos.host, att.host)
         return Health(self._heartbeat_age_s(now), state_age, mode, armed, takeover, frac, volts,
                       self._rejected_signatures(), watchdog)  # fmt: skip
+
+    def _heartbeat_age_s(self, now: float) -> float | None:
+        with self._cv:
+            hb = self._heartbeat
+        return None if hb is None else now - hb.host
+
+    @property
+    def landed_state(self) -> LandedState | None:
+        """The autopilot's landed state (EXTENDED_SYS_STATE), None before the first report."""
+        with self._cv:
+            return None if self._landed is None else self._landed.value
 
     @property
     def gripper_state(self) -> GripperState | None:
@@ -351,24 +460,58 @@ class MavlinkBackend(abc.ABC):
             reading = self._gripper
         return reading.value if reading is not None and reading.host >= host else None
 
+    def statustext_since(self, host: float, text: str) -> bool:
+        """Whether the vehicle sent a STATUSTEXT starting with ``text`` at or after host time ``host``."""
+        with self._cv:
+            return any(t.host >= host and t.value.startswith(text) for t in self._texts)
+
+    def last_statustext(self) -> str:
+        with self._cv:
+            return self._texts[-1].value if self._texts else ""
+
     # -- setpoints -----------------------------------------------------------------------------
     def apply(self, command: Command) -> None:
-        """Send ``command`` as a rate + thrust setpoint (world rate -> body FRD with the latest
-        attitude; newtons -> normalised through the hover calibration). No-op once the stream is
-        stopped. A joint torque cannot be sent and is dropped (``torque_ignored``)."""
+        """Send ``command`` (newtons -> normalised through the hover calibration): during the ground
+        phase as a level attitude at the current yaw with that thrust, after lift-off as body rates
+        (world rate -> body FRD with the latest attitude). No-op once the stream is stopped. A joint
+        torque cannot be sent and is dropped (``torque_ignored``)."""
         if not (math.isfinite(command.thrust) and all(math.isfinite(c) for c in command.quad_rate)):
             raise ValueError(f"command: not finite: {command}")
         if any(c != 0.0 for c in command.link_torque):
             self.torque_ignored = True
         if not self._streaming:
             return
-        cal = self.calibration
-        rates_frd = world_rate_to_body_frd(command.quad_rate, self._latest_attitude())
-        self._send_setpoint(rates_frd, cal.to_normalised(command.thrust))
+        thrust = self.calibration.to_normalised(command.thrust)
+        with self._cv:
+            pos, att = self._position, self._attitude
+        if self._ground_phase and pos is not None:
+            z = -pos.value[0][2]
+            if self._rest_z is None:
+                self._rest_z = z
+            elif z - self._rest_z >= LIFTOFF_RISE_M:
+                self._ground_phase = False
+                self.liftoff_time = self.time
+        if self._ground_phase:
+            yaw = 0.0 if att is None else yaw_ned_from_quaternion(att.value)
+            target: AttitudeTarget = (ap.TYPEMASK_RATES_IGNORE, level_quaternion_ned(yaw), (0.0, 0.0, 0.0), thrust)
+        else:
+            rates_frd = world_rate_to_body_frd(command.quad_rate, self._latest_attitude())
+            target = (ap.RATES_AND_THRUST_TYPE_MASK, (1.0, 0.0, 0.0, 0.0), rates_frd, thrust)
+        self._send_target(target)
+
+    def _send_target(self, target: AttitudeTarget) -> None:
+        self._last_target = target
+        self._last_send_host = time.monotonic()
+        self._send_attitude_target(target)
 
     @property
     def streaming(self) -> bool:
         return self._streaming
+
+    @property
+    def in_ground_phase(self) -> bool:
+        """Whether setpoints still go out as the ground phase's level attitude (before lift-off)."""
+        return self._ground_phase
 
     @property
     def calibration(self) -> HoverCalibration:
@@ -380,15 +523,14 @@ class MavlinkBackend(abc.ABC):
 
     def stop_stream(self) -> None:
         """Stop sending setpoints (latched until the control mode is entered again); from now on
-        the vehicle is no longer ours (no take-over). MAVSDK: offboard stopped (PX4 then holds)."""
+        the vehicle is no longer ours (no take-over)."""
         self.hand_over()
-        self._stop_stream()
 
     def hand_over(self) -> None:
         """Stop sending setpoints at once, for a command that hands the vehicle to the autopilot
-        (a landing): no setpoint goes out any more and no mode change is a take-over. Unlike
-        :meth:`stop_stream` it never waits (MAVSDK's own re-sending is ignored outside offboard)."""
+        (a landing, a failsafe): no setpoint goes out any more and no mode change is a take-over."""
         self._streaming = False
+        self._in_control = False
         self._release_mode()
 
     def _stream_for(self, command: Command, seconds: float) -> None:
@@ -398,6 +540,69 @@ class MavlinkBackend(abc.ABC):
         while time.monotonic() < end:
             self.apply(command)
             time.sleep(period)
+
+    def _stream_active(self) -> bool:
+        return (self._streaming and self._last_target is not None
+                and time.monotonic() - self._last_send_host < STREAM_ACTIVE_S)  # fmt: skip
+
+    def _wait(self, predicate: Callable[[], bool], timeout: float) -> bool:
+        """Wait up to ``timeout`` for ``predicate()`` (evaluated under the lock), repeating the last
+        setpoint at 20 Hz meanwhile if the stream is running; True when it held."""
+        keepalive = self._stream_active()
+        deadline = time.monotonic() + timeout
+        with self._cv:
+            self._waits += 1
+            try:
+                while not predicate():
+                    left = deadline - time.monotonic()
+                    if left <= 0.0 or self._stop.is_set():
+                        return False
+                    target = self._last_target
+                    if keepalive and self._streaming and target is not None and \
+                            time.monotonic() - self._last_send_host >= KEEPALIVE_PERIOD_S:
+                        self._cv.release()
+                        try:
+                            self._send_target(target)
+                        finally:
+                            self._cv.acquire()
+                    self._cv.wait(min(left, KEEPALIVE_PERIOD_S / 2 if keepalive else 0.1))
+                return True
+            finally:
+                self._waits -= 1
+
+    # -- the watchdog --------------------------------------------------------------------------
+    def _start_watchdog(self) -> None:
+        if self._watchdog is None:
+            self._watchdog = threading.Thread(target=self._watch, name="mavlink-watchdog", daemon=True)
+            self._watchdog.start()
+
+    def _watch(self) -> None:
+        """While the stream is ours: no setpoint for ``stall_s`` (the loop stalled and no blocking
+        call keeps the stream alive), or no state for as long (the loop flies blind), stops the
+        stream and commands the safe action, at once,
+        well inside the autopilot's own timeout (ArduPilot obeys a stale setpoint for the whole
+        GUID_TIMEOUT, PX4 for COM_OF_LOSS_T)."""
+        limit, max_age = self.config.watchdog_stall_s, self.config.max_state_age_s
+        while not self._stop.wait(0.02):
+            if not (self._in_control and self._streaming) or self._last_target is None:
+                continue
+            now = time.monotonic()
+            gap = now - self._last_send_host
+            with self._cv:
+                pos, att = self._position, self._attitude
+            state_age = math.inf if pos is None or att is None else now - min(pos.host, att.host)
+            if gap > limit:
+                self._trip(f"watchdog: control loop stalled, no setpoint for {gap:.2f} s (limit {limit:g} s)")
+            elif state_age > max(max_age, limit):
+                self._trip(f"watchdog: state stream stalled ({state_age:.2f} s old, limit {max(max_age, limit):g} s)")
+
+    def _trip(self, reason: str) -> None:
+        """The watchdog fired: record why, stop the stream and command the safe action."""
+        with self._cv:
+            if self.watchdog_reason is not None:
+                return
+            self.watchdog_reason = reason
+        self.failsafe(self.config.safe_action)
 
     # -- commands ------------------------------------------------------------------------------
     def send_command(self, command: int, params: Sequence[float] = ()) -> CommandHandle:
@@ -429,12 +634,10 @@ class MavlinkBackend(abc.ABC):
         return st.result
 
     def refusal(self, what: str, result: int) -> VehicleError:
-        """The one-line error for a refused command: ``what`` and the result in words."""
-        return VehicleError(f"{what} {result_text(result)}{self._refusal_reason()}")
-
-    def _refusal_reason(self) -> str:
-        """": <the vehicle's last status text>" where the backend has one."""
-        return ""
+        """The one-line error for a refused command: ``what``, the result in words and the
+        vehicle's last status text."""
+        text = self.last_statustext()
+        return VehicleError(f"{what} {result_text(result)}{': ' + text if text else ''}")
 
     def set_mode(self, mode: str) -> None:
         """MAV_CMD_DO_SET_MODE; returns on an accepted ACK. From the first report of the mode on,
@@ -443,6 +646,65 @@ class MavlinkBackend(abc.ABC):
         if result != 0:
             raise self.refusal(f"mode {mode}", result)
         self._expect_mode(mode)
+
+    def request_interval(self, msg_id: int, interval_us: float, required: bool) -> None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL; raises when ``required`` and refused."""
+        try:
+            result = self.run_command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, interval_us))
+        except VehicleError:
+            if required:
+                raise
+            return
+        if required and result != 0:
+            raise self.refusal(f"stream of message {msg_id}", result)
+
+    def _request_streams(self) -> None:
+        """The state streams at the control rate (required), the battery, the landed state and
+        the link direction."""
+        cfg = self.config
+        interval_us = 1e6 / cfg.rate_hz
+        for msg_id in (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION):
+            self.request_interval(msg_id, interval_us, required=True)
+        self.request_interval(mavlink.MAVLINK_MSG_ID_SYS_STATUS, 1e6, required=False)
+        self.request_interval(mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 2.5e5, required=False)
+        if cfg.link_message:
+            self.request_interval(mavlink.MAVLINK_MSG_ID_DEBUG_VECT, interval_us, required=True)
+
+    # -- modes, arming -------------------------------------------------------------------------
+    def enter_control_mode(self, initial: Command, attempts: int = 3) -> None:
+        """Select the mode that obeys the stream (ArduPilot GUIDED_NOGPS; PX4 OFFBOARD after
+        streaming ``initial`` for ``stream_before_mode_s`` + 0.3 s at the control rate; a refusal
+        there — a gap in the stream — is retried after another 0.5 s, up to ``attempts`` times),
+        and start the ground phase and the watchdog."""
+        with self._cv:
+            self.watchdog_reason = None
+            self._failsafe_result = None
+        self._streaming = True
+        self._ground_phase = True
+        self._rest_z = None
+        lead = self.profile.stream_before_mode_s
+        for attempt in range(attempts):
+            if lead > 0.0:
+                self._stream_for(initial, lead + 0.3 if attempt == 0 else 0.5)
+            try:
+                self.set_mode(self.profile.control_mode)
+                break
+            except VehicleError:
+                if lead <= 0.0 or attempt == attempts - 1:
+                    raise
+        self.apply(initial)
+        self._in_control = True
+        self._start_watchdog()
+
+    def _arm_command(self) -> None:
+        result = self.run_command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0, 0.0))
+        if result != 0:
+            raise self.refusal("arming", result)
+
+    def disarm(self, force: bool = False) -> None:
+        result = self.run_command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0.0, ap.FORCE_ARM_MAGIC if force else 0.0))
+        if result != 0:
+            raise self.refusal("disarming", result)
 
     # -- pre-flight, arming --------------------------------------------------------------------
     def snapshot(self) -> LinkSnapshot:
@@ -470,6 +732,7 @@ class MavlinkBackend(abc.ABC):
             battery_fraction=h.battery_fraction,
             armed=h.armed,
             params=params,
+            heading_enu=None if att is None else heading_enu_from_quaternion(att.value),
         )
 
     def preflight(self, limits: PreflightLimits | None = None, wait_s: float = 0.0) -> PreflightReport:
@@ -515,6 +778,16 @@ class MavlinkBackend(abc.ABC):
         self.autopilot = found
         self.profile = ap.profile(found)
 
+    def _wait_for_heartbeat(self) -> None:
+        cfg = self.config
+        if not self._wait(lambda: self._heartbeat is not None, cfg.connect_timeout_s):
+            signed = " (signed link: check the key)" if cfg.signing_key else ""
+            raise LinkError(f"no heartbeat from an autopilot on {cfg.url} within {cfg.connect_timeout_s:g} s{signed}")
+        with self._cv:
+            assert self._heartbeat is not None
+            mav_autopilot = self._heartbeat.value
+        self._identify(ap.autopilot_from_heartbeat(mav_autopilot), mav_autopilot)
+
     def _calibrate(self) -> None:
         """The last step of connecting, once the streams are requested: wait up to
         ``FIRST_STATE_WAIT_S`` for the first state, then the hover calibration from the
@@ -532,6 +805,11 @@ class MavlinkBackend(abc.ABC):
         except ValueError as exc:
             raise VehicleError(f"hover calibration ({self.profile.hover_param}): {exc}") from None
 
+    @property
+    def hover_source(self) -> str:
+        """Where the hover calibration came from (for the messages)."""
+        return "given" if self.config.hover_norm is not None else self.profile.hover_param
+
     def read_param(self, name: str) -> float:
         values = self.read_params([name])
         if name not in values:
@@ -541,21 +819,27 @@ class MavlinkBackend(abc.ABC):
     # -- failsafes -----------------------------------------------------------------------------
     def failsafe(self, action: SafeAction) -> str:
         """Stop the stream and command ``action``; returns a one-line account. Never raises: if
-        the vehicle does not answer, the stream stays stopped and its own timeout takes over."""
-        self.stop_stream()
-        try:
-            if action is SafeAction.HOLD:
-                self.set_mode(self.profile.hold_mode)
-                self._release_mode()
-            else:
-                landing = LandingCommand(self)
-                while (accepted := landing.poll()) is None:
-                    self._wait(lambda: False, COMMAND_POLL_S)
-                if not accepted:
-                    raise VehicleError(f"land refused: {landing.detail}")
-            return f"stream stopped, {action.value} commanded ({self.mode})"
-        except (VehicleError, LinkError) as exc:
-            return f"stream stopped; {action.value} not confirmed ({exc}); the autopilot's timeout takes over"
+        the vehicle does not answer, the stream stays stopped and its own timeout takes over.
+        Idempotent: once commanded (by the watchdog or the runner) it returns the same account."""
+        with self._failsafe_lock:
+            if self._failsafe_result is not None:
+                return self._failsafe_result
+            self.stop_stream()
+            try:
+                if action is SafeAction.HOLD:
+                    self.set_mode(self.profile.hold_mode)
+                    self._release_mode()
+                else:
+                    landing = LandingCommand(self)
+                    while (accepted := landing.poll()) is None:
+                        self._wait(lambda: False, COMMAND_POLL_S)
+                    if not accepted:
+                        raise VehicleError(f"land refused: {landing.detail}")
+                result = f"stream stopped, {action.value} commanded ({self.mode})"
+            except (VehicleError, LinkError) as exc:
+                result = f"stream stopped; {action.value} not confirmed ({exc}); the autopilot's timeout takes over"
+            self._failsafe_result = result
+            return result
 
 
 class LandingCommand:
@@ -568,6 +852,7 @@ class LandingCommand:
         self.backend = backend
         self.detail = ""
         backend.hand_over()
+        self.sent_at = time.monotonic()
         self._handle = backend.send_command(mavlink.MAV_CMD_NAV_LAND)
         self._fallback = False
         self._result: bool | None = None
