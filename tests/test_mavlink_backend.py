@@ -453,11 +453,11 @@ def test_mavsdk_flies_the_px4_sim_vehicle(sim) -> None:
 @pytest.mark.slow
 def test_mavsdk_watchdog_stops_offboard_when_the_loop_stalls(sim) -> None:
     srv, port = sim("px4")
-    v = mavsdk_connect(port, loop_stall_s=0.2)
+    v = mavsdk_connect(port, loop_stall_s=0.2, safe_action=SafeAction.HOLD)
     try:
         take_off(v, 1.0, 3.0)
         stalled_at = time.monotonic()
-        # the controller stops; MAVSDK alone would keep re-sending the last setpoint at 20 Hz
+        # the controller stops: nothing re-sends its last setpoint, the watchdog commands the hold
         assert wait_for(lambda: v.watchdog_reason is not None, 1.0)
         assert time.monotonic() - stalled_at < 0.5
         assert "control loop stalled" in v.watchdog_reason and not v.streaming
@@ -473,7 +473,7 @@ def test_mavsdk_watchdog_stops_offboard_when_the_loop_stalls(sim) -> None:
 @pytest.mark.slow
 def test_mavsdk_watchdog_stops_offboard_when_the_state_stalls(sim) -> None:
     srv, port = sim("px4")
-    v = mavsdk_connect(port)
+    v = mavsdk_connect(port, safe_action=SafeAction.HOLD)
     try:
         take_off(v, 1.0, 3.0)
         srv.stall_telemetry(4.0)
