@@ -54,8 +54,9 @@ GATE_RESUME_FRACTION = 0.9
 PHASE_OVERRUN_LIMIT = 30.0
 # Height of the link tip above the surface when an abort lands [m].
 LANDING_TIP_CLEARANCE = 0.03
-# Longest wait for the vehicle to accept a landing at the end of the land phase [s].
-LANDING_WAIT = 5.0
+# Longest wait for the vehicle to report the landing done (disarmed) after the land phase [s]:
+# PX4 SITL disarms 1.6-11.6 s after NAV_LAND (its land detector), ArduPilot 1.0-3.7 s.
+LANDING_WAIT = 15.0
 # Height of the ascent before a grasp is retried [m].
 RETRY_ASCENT = 0.3
 # Longest link-direction blend at the start of a phase [s].

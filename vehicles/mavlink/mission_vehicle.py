@@ -22,6 +22,7 @@
 
 from __future__ import annotations
 
+import math
 import statistics
 import time
 from collections import deque
@@ -107,6 +108,8 @@ class MissionVehicle:
         self._action: VehicleAction | None = None
         self._operation: Operation | None = None
         self._landing = False
+        self._land_z: float | None = None
+        self._max_z_after_land = -math.inf
         self.ticks: deque[tuple[float, float]] = deque(maxlen=200000)
         """(host monotonic, vehicle) time of every setpoint sent (for the loop rate and jitter)."""
         self.reanchors = 0
@@ -117,9 +120,20 @@ class MissionVehicle:
         return self.backend.time
 
     def sample(self) -> StateSample:
-        """The latest state with its timing (kept as :attr:`last_sample`)."""
+        """The latest state with its timing (kept as :attr:`last_sample`); after the land command,
+        the highest altitude seen since (:attr:`climb_after_land_m`)."""
         self.last_sample = self.backend.sample()
+        if self._land_z is not None:
+            z = self.last_sample.state.quad_pos[2]
+            self._max_z_after_land = max(self._max_z_after_land, z)
         return self.last_sample
+
+    @property
+    def climb_after_land_m(self) -> float | None:
+        """How far [m] the vehicle rose above its altitude at the land command (None: no landing)."""
+        if self._land_z is None:
+            return None
+        return max(0.0, self._max_z_after_land - self._land_z)
 
     def state(self) -> VehicleState:
         return self.sample().state
@@ -152,7 +166,9 @@ class MissionVehicle:
             self._next_t = now
         self._next_t += duration
         while (left := self._next_t - b.time) > 0.0:
-            time.sleep(left / max(b.time_scale, 1e-3))
+            # never more than one period per sleep: a clock rate that is briefly wrong must not
+            # stall the stream (the autopilot drops a stream that pauses for COM_OF_LOSS_T)
+            time.sleep(min(left / max(b.time_scale, 1e-3), duration))
 
     def start_action(self, action: VehicleAction) -> None:
         if self._action is not None:
@@ -161,6 +177,8 @@ class MissionVehicle:
             self._operation = GripperOperation(self.backend, action.kind is ActionKind.GRASP)
         elif action.kind is ActionKind.LAND:
             self._landing = True
+            if self.last_sample is not None:
+                self._land_z = self._max_z_after_land = self.last_sample.state.quad_pos[2]
             self._operation = LandingOperation(self.backend)
         else:
             raise ValueError(f"{action.kind.value}: a MAVLink vehicle changes its mass only through its gripper")
@@ -194,6 +212,10 @@ class MissionVehicle:
         vt = [v for _, v in ticks]
         gaps = [b - a for a, b in zip(vt, vt[1:], strict=False)]
         median = statistics.median(gaps)
-        return {"loop_rate_hz": (len(vt) - 1) / (vt[-1] - vt[0]), "tick_interval_median_ms": 1e3 * median,
-                "tick_interval_jitter_ms": 1e3 * statistics.pstdev(gaps),
-                "late_tick_fraction": sum(g > 1.5 * median for g in gaps) / len(gaps)}  # fmt: skip
+        figures = {"loop_rate_hz": (len(vt) - 1) / (vt[-1] - vt[0]), "tick_interval_median_ms": 1e3 * median,
+                   "tick_interval_jitter_ms": 1e3 * statistics.pstdev(gaps),
+                   "late_tick_fraction": sum(g > 1.5 * median for g in gaps) / len(gaps)}  # fmt: skip
+        climb = self.climb_after_land_m
+        if climb is not None:
+            figures["climb_after_land_m"] = climb
+        return figures
