@@ -28,7 +28,7 @@ from aeromanip.mission.events import EventSink, FailsafeFired, MissionEvent
 from aeromanip.mission.loop import LoopHooks
 from aeromanip.mission.mavlink_cli import mavlink_config_from_args
 from aeromanip.mission.mission_model import Mission
-from aeromanip.mission.runner import run_mission
+from aeromanip.mission.runner import confirms_by_lifting, run_mission
 from aeromanip.vehicles.mavlink.backend import MavlinkBackend, MavlinkConfig, SafeAction, VehicleError
 from aeromanip.vehicles.mavlink.failsafe import FailsafeLimits, FailsafeMonitor, FailsafeTrip
 from aeromanip.vehicles.mavlink.link import LinkError, link_load, parse_url
@@ -62,7 +62,8 @@ def preflight_limits(mission: Mission) -> PreflightLimits:
     fence = mission.world.geofence
     return PreflightLimits(heaviest_total_mass_kg=heaviest, geofence_min_enu=fence.min, geofence_max_enu=fence.max,
                            min_battery_fraction=mission.safety.battery_min, max_state_age_s=MAX_STATE_AGE_S,
-                           max_hover_fraction=mission.safety.max_hover_fraction)
+                           max_hover_fraction=mission.safety.max_hover_fraction, home_enu=mission.world.home,
+                           home_heading=mission.world.home_heading, ground_z=mission.world.ground_z)
 
 
 def refusal(mission: Mission, backend: str, signing_key: str | None) -> str | None:
@@ -152,11 +153,11 @@ def run_over_mavlink(args: argparse.Namespace, mission: Mission, path: Path, ope
             return 0, None
         mission = replace(mission, control=replace(mission.control, rate_hz=rate, torque_rate_hz=None))
         vehicle = MissionVehicle(backend)
-        lift_check = not vehicle.reports_gripper_state
+        lift_check = confirms_by_lifting(mission, vehicle)
         safe_action = SafeAction(mission.safety.safe_action)
         settings = {"url": cfg.url, "autopilot": backend.autopilot, "rate_hz": rate, "clock": "vehicle",
                     "hover_norm": cal.hover_norm, "mass_cal_kg": cal.mass_cal_kg, "signed": cfg.signing_key is not None,
-                    "grasp_confirmation": "lift" if lift_check else "gripper state"}  # fmt: skip
+                    "grasp_confirmation": "lift" if lift_check else mission.profile.grasp_confirmation}  # fmt: skip
         log = open_log(settings)
 
         def on_event(event: MissionEvent) -> None:
