@@ -59,7 +59,7 @@ def px4_root() -> Path:
 def no_leftover_threads() -> Iterator[None]:
     yield
     deadline = time.monotonic() + 3.0
-    names = ("sim-vehicle", "mavlink-reader", "mavlink-heartbeat", "mavsdk-watchdog")
+    names = ("sim-vehicle", "mavlink-reader", "mavlink-heartbeat", "mavlink-watchdog")
     while time.monotonic() < deadline:
         alive = [t.name for t in threading.enumerate() if t.name in names]
         if not alive:
