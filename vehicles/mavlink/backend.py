@@ -77,6 +77,8 @@ FIRST_STATE_WAIT_S = 1.0
 """How long connecting waits for the first position and attitude (the pre-flight checks wait longer)."""
 COMMAND_POLL_S = 0.05
 """Longest pause of a blocking command between two looks at its retransmission timer."""
+MODE_CONFIRM_S = 2.5
+"""Longest wait for the vehicle to report a mode it accepted (HEARTBEAT: 1 Hz on PX4 and ArduPilot)."""
 KEEPALIVE_PERIOD_S = 0.05
 """While a blocking call waits with the stream running, the last setpoint goes out this often."""
 STREAM_ACTIVE_S = 0.5
@@ -640,12 +642,18 @@ class MavlinkBackend(abc.ABC):
         return VehicleError(f"{what} {result_text(result)}{': ' + text if text else ''}")
 
     def set_mode(self, mode: str) -> None:
-        """MAV_CMD_DO_SET_MODE; returns on an accepted ACK. From the first report of the mode on,
-        any other mode is a take-over (``health().takeover``)."""
+        """MAV_CMD_DO_SET_MODE; returns once the ACK is accepted and the vehicle reports the mode
+        (PX4 can accept a switch to OFFBOARD and stay where it is; its HEARTBEAT comes at 1 Hz),
+        within ``MODE_CONFIRM_S``. From the first report of the mode on, any other mode is a
+        take-over (``health().takeover``)."""
         result = self.run_command(mavlink.MAV_CMD_DO_SET_MODE, ap.set_mode_params(self.autopilot, mode))
         if result != 0:
             raise self.refusal(f"mode {mode}", result)
         self._expect_mode(mode)
+        wanted = mode.upper()
+        if not self._wait(lambda: self.mode == wanted, MODE_CONFIRM_S):
+            raise VehicleError(f"mode {mode} accepted but the vehicle still reports {self.mode} after "
+                               f"{MODE_CONFIRM_S:g} s")
 
     def request_interval(self, msg_id: int, interval_us: float, required: bool) -> None:
         """MAV_CMD_SET_MESSAGE_INTERVAL; raises when ``required`` and refused."""

@@ -1,0 +1,107 @@
+"""Missions flown against the real ArduPilot Copter SITL through the command line, as a user runs
+them (``aeromanip run MISSION --backend mavlink --connect ... --configure --arm``). Each test
+starts its own SITL instance on free ports in a temporary directory and stops it by PID.
+
+- ``-m sitl`` (in the default run when ``AEROMANIP_ARDUPILOT_SITL`` is set): the short CI mission
+  (``tests/data/sitl-ardupilot-short.yaml``) at ``--speedup 2``.
+- ``-m sitl_long`` (deselected by the default ``addopts``; run them with ``pytest -m sitl_long``):
+  the shipped ``sitl-ardupilot`` example at real time, and its take-off error.
+
+The SITL vehicle is configured as the README tells a user: the gripper on SERVO9 and the hover
+throttle learned in LOITER (MOT_THST_HOVER 0.369 for the ``+`` frame; copter.parm ships 0.39).
+The EKF parameters stay stock.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+from aeromanip.mission.app.cli import main
+from aeromanip.vehicles.mavlink.link import MavlinkLink
+from aeromanip.vehicles.sitl import FirmwareProcess, start_ardupilot
+
+DATA = Path(__file__).parent / "data"
+GRIPPER = {"GRIP_ENABLE": 1, "GRIP_TYPE": 1, "SERVO9_FUNCTION": 28, "SIM_GRPS_ENABLE": 1, "SIM_GRPS_PIN": 9}
+LEARNED_HOVER = {"MOT_THST_HOVER": 0.369}
+EKF_READY_TEXT = "is using GPS"
+"""ArduPilot's status text once EKF3 fuses GPS (``EKF3 IMU0 is using GPS``): the vehicle can arm."""
+
+
+def wait_ekf_ready(fw: FirmwareProcess, timeout_s: float) -> bool:
+    """Watch SITL's second serial port (5762 + 10 i) for the EKF's "using GPS" text."""
+    link = MavlinkLink(f"tcp:127.0.0.1:{5762 + 10 * fw.instance}", system_id=254)
+    try:
+        end = time.monotonic() + timeout_s
+        last_hb = 0.0
+        while time.monotonic() < end:
+            if time.monotonic() - last_hb > 1.0:
+                link.send(link.gcs_heartbeat())
+                last_hb = time.monotonic()
+            msg = link.recv(0.2)
+            if msg is not None and msg.get_type() == "STATUSTEXT" and EKF_READY_TEXT in str(msg.text):
+                return True
+        return False
+    finally:
+        link.close()
+
+
+def fly(fw: FirmwareProcess, mission: str, out: Path, rate_hz: float = 50.0) -> dict[str, Any]:
+    """``aeromanip run`` against ``fw``; the summary it wrote (fails on a non-zero exit)."""
+    summary = out / "summary.json"
+    code = main(["run", mission, "--backend", "mavlink", "--connect", fw.mavlink_url, "--configure", "--arm",
+                 "--rate", f"{rate_hz:g}", "--json", str(summary), "--no-log"])  # fmt: skip
+    assert summary.exists(), f"exit {code}: no summary; console tail: {fw.console_text()[-1500:]}"
+    data: dict[str, Any] = json.loads(summary.read_text())
+    assert code == 0, f"exit {code}: {data.get('outcome')} ({data.get('reason')})"
+    return data
+
+
+def assert_mission_done(s: dict[str, Any], placement_m: float) -> None:
+    """Success, every object placed within ``placement_m``, landed, no climb after the land command."""
+    assert s["outcome"] == "success", s["reason"]
+    for obj in s["objects"]:
+        assert obj["placed"] and obj["placement_error_m"] <= placement_m, obj
+    assert s["landed"] is True
+    assert s["link"]["climb_after_land_m"] <= 0.05, s["link"]
+    assert s["link"]["failsafe"] is None
+
+
+@pytest.fixture
+def ardupilot(ardupilot_binary: Path, ardupilot_defaults: list[Path], request: pytest.FixtureRequest):  # type: ignore[no-untyped-def]
+    speedup = float(getattr(request, "param", 1.0))
+    with start_ardupilot(ardupilot_binary, defaults=ardupilot_defaults, params={**GRIPPER, **LEARNED_HOVER},
+                         speedup=speedup, wait_for_connection=False) as fw:  # fmt: skip
+        assert wait_ekf_ready(fw, 120.0 / speedup + 30.0), fw.console_text()[-1500:]
+        yield fw
+
+
+@pytest.mark.sitl
+@pytest.mark.parametrize("ardupilot", [2.0], indirect=True)
+def test_short_mission_on_ardupilot_sitl(ardupilot: FirmwareProcess, tmp_path: Path) -> None:
+    s = fly(ardupilot, str(DATA / "sitl-ardupilot-short.yaml"), tmp_path)
+    assert_mission_done(s, 0.05)
+
+
+@pytest.fixture
+def long_flight(ardupilot: FirmwareProcess, tmp_path: Path) -> dict[str, Any]:
+    return fly(ardupilot, "mission/examples/sitl-ardupilot.yaml", tmp_path)
+
+
+@pytest.mark.sitl
+@pytest.mark.sitl_long
+def test_sitl_example_places_within_3_cm_and_lands(long_flight: dict[str, Any]) -> None:
+    assert_mission_done(long_flight, 0.03)
+
+
+@pytest.mark.sitl
+@pytest.mark.sitl_long
+@pytest.mark.xfail(strict=True, reason="ArduCopter SITL's ground contact holds the + frame below 0.13 m and "
+                   "releases it with the velocity it gathered (1.1-1.4 m/s, seen with a constant thrust and "
+                   "no controller): 25-30 cm take-off error, README 'Flying a real vehicle'")
+def test_sitl_example_takeoff_error_within_5_cm(long_flight: dict[str, Any]) -> None:
+    takeoff = next(p for p in long_flight["phases"] if p["name"] == "takeoff")
+    assert takeoff["peak_pos_err_m"] <= 0.05
