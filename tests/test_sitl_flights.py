@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +26,7 @@ from aeromanip.vehicles.mavlink.link import MavlinkLink
 from aeromanip.vehicles.sitl import FirmwareProcess, start_ardupilot
 
 DATA = Path(__file__).parent / "data"
+EXAMPLES = Path(__file__).parent.parent / "mission" / "examples"
 GRIPPER = {"GRIP_ENABLE": 1, "GRIP_TYPE": 1, "SERVO9_FUNCTION": 28, "SIM_GRPS_ENABLE": 1, "SIM_GRPS_PIN": 9}
 LEARNED_HOVER = {"MOT_THST_HOVER": 0.369}
 EKF_READY_TEXT = "is using GPS"
@@ -54,9 +56,11 @@ def fly(fw: FirmwareProcess, mission: str, out: Path, rate_hz: float = 50.0) -> 
     summary = out / "summary.json"
     code = main(["run", mission, "--backend", "mavlink", "--connect", fw.mavlink_url, "--configure", "--arm",
                  "--rate", f"{rate_hz:g}", "--json", str(summary), "--no-log"])  # fmt: skip
-    assert summary.exists(), f"exit {code}: no summary; console tail: {fw.console_text()[-1500:]}"
+    if not summary.exists():  # pytest.fail, not an AssertionError: never taken for the expected failure below
+        pytest.fail(f"exit {code}: no summary; console tail: {fw.console_text()[-1500:]}")
     data: dict[str, Any] = json.loads(summary.read_text())
-    assert code == 0, f"exit {code}: {data.get('outcome')} ({data.get('reason')})"
+    if code != 0:
+        pytest.fail(f"exit {code}: {data.get('outcome')} ({data.get('reason')})")
     return data
 
 
@@ -70,12 +74,20 @@ def assert_mission_done(s: dict[str, Any], placement_m: float) -> None:
     assert s["link"]["failsafe"] is None
 
 
+def boot_ardupilot(binary: Path, defaults: list[Path], speedup: float) -> FirmwareProcess:
+    fw = start_ardupilot(binary, defaults=defaults, params={**GRIPPER, **LEARNED_HOVER}, speedup=speedup,
+                         wait_for_connection=False)  # fmt: skip
+    if not wait_ekf_ready(fw, 120.0 / speedup + 30.0):
+        tail = fw.console_text()[-1500:]
+        fw.stop()
+        pytest.fail(f"ArduPilot SITL: the EKF did not start using GPS; console tail: {tail}")
+    return fw
+
+
 @pytest.fixture
-def ardupilot(ardupilot_binary: Path, ardupilot_defaults: list[Path], request: pytest.FixtureRequest):  # type: ignore[no-untyped-def]
-    speedup = float(getattr(request, "param", 1.0))
-    with start_ardupilot(ardupilot_binary, defaults=ardupilot_defaults, params={**GRIPPER, **LEARNED_HOVER},
-                         speedup=speedup, wait_for_connection=False) as fw:  # fmt: skip
-        assert wait_ekf_ready(fw, 120.0 / speedup + 30.0), fw.console_text()[-1500:]
+def ardupilot(ardupilot_binary: Path, ardupilot_defaults: list[Path],
+              request: pytest.FixtureRequest) -> Iterator[FirmwareProcess]:  # fmt: skip
+    with boot_ardupilot(ardupilot_binary, ardupilot_defaults, float(getattr(request, "param", 1.0))) as fw:
         yield fw
 
 
@@ -86,9 +98,12 @@ def test_short_mission_on_ardupilot_sitl(ardupilot: FirmwareProcess, tmp_path: P
     assert_mission_done(s, 0.05)
 
 
-@pytest.fixture
-def long_flight(ardupilot: FirmwareProcess, tmp_path: Path) -> dict[str, Any]:
-    return fly(ardupilot, "mission/examples/sitl-ardupilot.yaml", tmp_path)
+@pytest.fixture(scope="module")
+def long_flight(ardupilot_binary: Path, ardupilot_defaults: list[Path],
+                tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:  # fmt: skip
+    """One real-time flight of the shipped example, judged by the two tests below."""
+    with boot_ardupilot(ardupilot_binary, ardupilot_defaults, 1.0) as fw:
+        return fly(fw, str(EXAMPLES / "sitl-ardupilot.yaml"), tmp_path_factory.mktemp("long"))
 
 
 @pytest.mark.sitl
@@ -99,9 +114,10 @@ def test_sitl_example_places_within_3_cm_and_lands(long_flight: dict[str, Any]) 
 
 @pytest.mark.sitl
 @pytest.mark.sitl_long
-@pytest.mark.xfail(strict=True, reason="ArduCopter SITL's ground contact holds the + frame below 0.13 m and "
-                   "releases it with the velocity it gathered (1.1-1.4 m/s, seen with a constant thrust and "
-                   "no controller): 25-30 cm take-off error, README 'Flying a real vehicle'")
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="ArduCopter SITL's ground contact holds the + frame below 0.13 m and releases it "
+                   "with the velocity it gathered (1.1-1.4 m/s, seen with a constant thrust and no "
+                   "controller): 25-31 cm take-off error, README 'Flying a real vehicle'")
 def test_sitl_example_takeoff_error_within_5_cm(long_flight: dict[str, Any]) -> None:
     takeoff = next(p for p in long_flight["phases"] if p["name"] == "takeoff")
     assert takeoff["peak_pos_err_m"] <= 0.05
