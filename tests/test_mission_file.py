@@ -141,7 +141,7 @@ def assert_one_line(err: FileError, path: str = FILE) -> None:
 
 
 def test_example_names() -> None:
-    assert example_names() == ["pick-and-place", "two-objects"]
+    assert example_names() == ["pick-and-place", "sitl-ardupilot", "sitl-px4-gnss", "two-objects"]
     for name in example_names():
         assert example_path(name) == EXAMPLES_DIR / f"{name}.yaml"
         assert example_path(name).is_file()
@@ -159,6 +159,20 @@ def test_pick_and_place_example() -> None:
     assert m.vehicle.to_params(box.mass) == VehicleParams(1.442, 0.355, 0.35, 9.81)
     assert m.control.torque_rate_hz is None
     assert m.profile.link_dir.grasp == (0.0, 0.0, 1.0)
+
+
+def test_sitl_examples_match_their_sitl_vehicles() -> None:
+    """The ArduPilot SITL + frame (3.0 kg) and PX4's SIH quadx (1.0 kg), with 10 g gripper and
+    object (SITL carries no load), confirmed by the gripper's ack, standing on the ground at home."""
+    for name, mass, heading in (("sitl-ardupilot", 3.0, math.pi / 2 - math.radians(353) + 2 * math.pi),
+                                ("sitl-px4-gnss", 1.0, math.pi / 2)):
+        m = load_example(name)
+        assert m.vehicle.quad_mass == mass and m.vehicle.gripper_mass == 0.01 and m.vehicle.locked
+        assert all(o.mass == 0.01 for o in m.world.objects)
+        assert m.profile.grasp_confirmation == "ack" and m.controller.disturbance_model == "force3"
+        assert m.world.home == (0.0, 0.0, 0.0) and m.world.home_heading == pytest.approx(heading, abs=1e-3)
+    assert load_example("sitl-ardupilot").profile.gate_tolerance == 0.03
+    assert load_example("sitl-px4-gnss").profile.gate_tolerance > 0.03  # a GNSS-grade source's gate
 
 
 def test_two_objects_example() -> None:
@@ -188,7 +202,7 @@ def test_example_text_is_the_file_verbatim() -> None:
 
 
 def test_unknown_example() -> None:
-    with pytest.raises(FileError, match=r"no shipped example.*pick-and-place, two-objects"):
+    with pytest.raises(FileError, match=r"no shipped example.*pick-and-place, sitl-ardupilot, sitl-px4-gnss, two-objects"):
         example_path("nope")
     with pytest.raises(FileError):
         example_path("../mission_file")
