@@ -34,6 +34,8 @@ from aeromanip.vehicles.mavlink.link import LinkError, parse_url
 from mavsdk.plugins.mavlink_direct.mavlink_direct import MavlinkDirect, MavlinkMessage
 from mavsdk.plugins.param.param import Param
 
+PARAM_CALL_S = 3.0
+"""Longest time one parameter read or write through the param plugin may take."""
 SIGNING_REFUSED = "--signing-key: the MAVSDK backend cannot sign MAVLink 2 messages; use --backend mavlink"
 
 
@@ -206,23 +208,55 @@ class MavsdkVehicle(MavlinkBackend):
             return value if math.isfinite(value) else None
         return None
 
+    def _blocking(self, call: Callable[[], Any], timeout_s: float) -> Any:
+        """Run a blocking MAVSDK call on a helper thread while this one waits through
+        :meth:`_wait`, which keeps a running setpoint stream alive (a parameter read before arming
+        took 1.8 s on ArduPilot SITL: long enough for the watchdog to take it for a stalled loop)."""
+        box: dict[str, Any] = {}
+
+        def run() -> None:
+            try:
+                box["value"] = call()
+            except Exception as exc:  # re-raised in the caller's thread
+                box["error"] = exc
+            finally:
+                with self._cv:
+                    box["done"] = True
+                    self._cv.notify_all()
+
+        threading.Thread(target=run, name="mavsdk-call", daemon=True).start()
+        if not self._wait(lambda: "done" in box, timeout_s):
+            raise VehicleError(f"MAVSDK call did not return within {timeout_s:g} s")
+        if "error" in box:
+            raise box["error"]
+        return box.get("value")
+
     def read_params(self, names: Iterable[str], timeout: float | None = None) -> dict[str, float]:
         """Read parameters through the param plugin; missing ones are left out."""
-        out: dict[str, float] = {}
-        for name in names:
-            value = self._get(name)
-            if value is not None:
-                out[name] = value
-        return out
+        wanted = list(names)
+
+        def read() -> dict[str, float]:
+            out: dict[str, float] = {}
+            for name in wanted:
+                value = self._get(name)
+                if value is not None:
+                    out[name] = value
+            return out
+
+        found: dict[str, float] = self._blocking(read, PARAM_CALL_S * max(1, len(wanted)))
+        return found
 
     def set_param(self, name: str, value: float) -> float:
         """Set with the type the vehicle reports for the parameter (an integer set answered
         WRONG_TYPE is sent as a float); returns the value read back."""
-        try:
-            self._param.set_param_int(name, int(value))
-        except mavsdk.MavsdkError:
+        def write() -> None:
             try:
-                self._param.set_param_float(name, float(value))
-            except mavsdk.MavsdkError as exc:
-                raise VehicleError(f"parameter {name}: {exc}") from None
+                self._param.set_param_int(name, int(value))
+            except mavsdk.MavsdkError:
+                try:
+                    self._param.set_param_float(name, float(value))
+                except mavsdk.MavsdkError as exc:
+                    raise VehicleError(f"parameter {name}: {exc}") from None
+
+        self._blocking(write, 2 * PARAM_CALL_S)
         return self.read_param(name)
