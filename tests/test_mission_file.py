@@ -202,7 +202,8 @@ def test_example_text_is_the_file_verbatim() -> None:
 
 
 def test_unknown_example() -> None:
-    with pytest.raises(FileError, match=r"no shipped example.*pick-and-place, sitl-ardupilot, sitl-px4-gnss, two-objects"):
+    names = "pick-and-place, sitl-ardupilot, sitl-px4-gnss, two-objects"
+    with pytest.raises(FileError, match=rf"no shipped example.*{names}"):
         example_path("nope")
     with pytest.raises(FileError):
         example_path("../mission_file")
