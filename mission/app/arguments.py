@@ -1,5 +1,6 @@
-"""Arguments shared by the commands (``run``, ``sweep``, ``sitl-bridge``): the mission, a file
-(``MISSION.yaml``) or a shipped example (``--example NAME``), and the default log path."""
+"""Arguments shared by the commands (``run``, ``sweep``, ``sitl-bridge``, ``sim-vehicle``): the
+mission, a file (``MISSION.yaml``) or a shipped example (``--example NAME``), the default log path,
+and the positive-number type."""
 
 from __future__ import annotations
 
@@ -10,6 +11,17 @@ from pathlib import Path
 from aeromanip.mission.errors import UserError
 from aeromanip.mission.mission_file import example_path, load_mission
 from aeromanip.mission.mission_model import Mission
+
+
+def positive_float(text: str) -> float:
+    """An argparse type: a number > 0 (argparse's one-line error otherwise)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0.0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
 
 
 def mission_path(args: argparse.Namespace) -> Path:

@@ -14,6 +14,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from aeromanip.mission.app.arguments import positive_float
 from aeromanip.mission.errors import UserError
 from aeromanip.mission.mavlink_run import MavlinkRun
 from aeromanip.mission.mission_model import Mission
@@ -24,16 +25,6 @@ from aeromanip.vehicles.simulator import SimulatedVehicle
 def _error(message: str) -> int:
     print(f"aeromanip: error: {message}", file=sys.stderr)
     return 2
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value > 0.0:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return value
 
 
 def _stall(text: str) -> tuple[float, float]:
@@ -62,16 +53,16 @@ def add_sim_vehicle_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--stock-params", action="store_true",
                    help="boot with the autopilot's stock parameters (the backend then refuses to arm)")
     p.add_argument("--signing-key", metavar="KEY", help="MAVLink 2 signing: 64 hex characters or a passphrase")
-    p.add_argument("--speed", type=_positive_float, default=1.0, metavar="F",
+    p.add_argument("--speed", type=positive_float, default=1.0, metavar="F",
                    help="run at F times real time (default 1)")
-    p.add_argument("--tick", type=_positive_float, default=0.002, metavar="S",
+    p.add_argument("--tick", type=positive_float, default=0.002, metavar="S",
                    help="physics/autopilot step in seconds (default 0.002)")
     p.add_argument("--hover-thrust", type=float, default=0.36, metavar="N",
                    help="normalised thrust that truly hovers the vehicle (default 0.36)")
     p.add_argument("--joint", choices=("locked", "actuated"), default="locked", help="default locked")
     p.add_argument("--stall-telemetry", type=_stall, metavar="START:DURATION",
                    help="stop the telemetry (not heartbeats) START s after arming for DURATION s")
-    p.add_argument("--duration", type=_positive_float, metavar="S", help="exit after S s of vehicle time")
+    p.add_argument("--duration", type=positive_float, metavar="S", help="exit after S s of vehicle time")
     p.add_argument("--no-gripper-state", action="store_true",
                    help="do not report the gripper's state (the runner then confirms grasps by lifting)")
     p.add_argument("--seed", type=int, metavar="N", help="turbulence seed (default: the mission file's)")
@@ -153,7 +144,7 @@ def add_mavlink_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--connect", metavar="URL",
                    help="udpin:HOST:PORT, udpout:HOST:PORT, udpout://HOST:PORT, tcp:HOST:PORT or /dev/ttyX:BAUD")
     g.add_argument("--autopilot", choices=("ardupilot", "px4"), help="expected autopilot (default: from the heartbeat)")
-    g.add_argument("--rate", type=_positive_float, default=50.0, metavar="HZ", help="control rate (default 50)")
+    g.add_argument("--rate", type=positive_float, default=50.0, metavar="HZ", help="control rate (default 50)")
     g.add_argument("--signing-key", metavar="KEY", help="MAVLink 2 signing key (pymavlink backend only)")
     g.add_argument("--arm", action="store_true", help="arm the vehicle (never done without this flag)")
     g.add_argument("--configure", action="store_true", help="set the autopilot parameters the checks ask for")

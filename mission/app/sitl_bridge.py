@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 from aeromanip.controller.params import ParameterError
-from aeromanip.mission.app.arguments import default_log_path, mission_argument
+from aeromanip.mission.app.arguments import default_log_path, mission_argument, positive_float
 from aeromanip.mission.app.console import write_json
 from aeromanip.mission.errors import UserError
 from aeromanip.mission.mission_model import Mission
@@ -112,16 +112,6 @@ class BridgeConfig:
     quiet: bool
 
 
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value > 0.0:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return value
-
-
 def _non_negative(text: str) -> float:
     try:
         value = float(text)
@@ -156,11 +146,11 @@ def add_sitl_bridge_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--dynamics", default="iris", metavar="PRESET",
                    help="the vehicle's rigid-body dynamics preset (default iris, the airframe PX4's none_iris "
                         f"is; {', '.join(x for x in PRESETS if x != 'ideal')})")
-    p.add_argument("--speed", type=_positive, default=1.0, metavar="F",
+    p.add_argument("--speed", type=positive_float, default=1.0, metavar="F",
                    help="times real time (ArduPilot's --speedup with --launch; PX4's pacing); default 1")
     p.add_argument("--seed", type=int, metavar="N", help="turbulence and sensor-noise seed (default: the mission's)")
     p.add_argument("--no-turbulence", action="store_true", help="switch the mission's ground-effect gusts off")
-    p.add_argument("--duration", type=_positive, metavar="S", help="stop after S seconds of simulated time")
+    p.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds of simulated time")
     p.add_argument("--log", metavar="FILE.mcap",
                    help="the bridge's log (default: logs-out/<UTC time>-<mission>-bridge-<autopilot>.mcap)")
     p.add_argument("--no-log", action="store_true", help="write no log")
