@@ -7,6 +7,11 @@
   ``connect`` connects the pymavlink backend to one, both cleaned up after the test;
   ``no_leftover_threads`` fails a test that leaves a MAVLink thread running (the MAVLink test
   modules use it for every test).
+- The parallel runs' groups (pytest-xdist, ``--dist loadgroup``): the tests that fly in real
+  time (MAVLink links, SITL firmware, the live view, wall-clock pacing) share one group and so run
+  one after the other on one worker, where the other workers' CPU-bound simulations cannot
+  squeeze two of them into the same core; every other module is a group of its own, so that its
+  module-scoped fixtures are computed once.
 """
 
 from __future__ import annotations
@@ -23,6 +28,16 @@ from aeromanip.vehicles.mavlink.pymavlink_backend import MavlinkVehicle
 from aeromanip.vehicles.simvehicle.server import SimVehicleConfig, SimVehicleServer
 from aeromanip.vehicles.sitl import ARDUPILOT_ENV, PX4_ENV
 from mavlink_sim import LENGTH, MASS, SPEED, free_port
+
+REALTIME_PREFIXES = ("test_mavlink_", "test_sitl_", "test_bridge_")
+REALTIME_MODULES = frozenset({"test_logs_live", "test_logs_sigkill", "test_run_live"})
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        module = item.path.stem
+        realtime = module in REALTIME_MODULES or module.startswith(REALTIME_PREFIXES)
+        item.add_marker(pytest.mark.xdist_group("realtime" if realtime else module))
 
 
 def _firmware(env: str, what: str) -> Path:

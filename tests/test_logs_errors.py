@@ -65,7 +65,7 @@ def test_truncated_file_points_to_recover(tmp_path: Path, good: bytes, fraction:
     path = tmp_path / "cut.mcap"
     path.write_bytes(good[: int(len(good) * fraction)])
     text = expect_error(path, "truncated", "replay recover")
-    assert len(text) < 300
+    assert len(text.replace(str(path), "FILE")) < 300  # short, whatever the temporary directory's name
 
 
 def test_corrupt_chunk_inside_a_complete_file(tmp_path: Path, good: bytes) -> None:
