@@ -228,6 +228,25 @@ def law_force3(p: LawParams, x: DecoupledCoords, cm_ref: Derivs, di: DIEval, att
     return _law_output(p, x, x1, x2, attitude, heading, tot * x1.thrust_acc, quad_rate, link_acc, rate, y)
 
 
+def law_link_torque(
+    p: LawParams, quad_pos: Vec3, quad_vel: Vec3, load_pos: Vec3, load_vel: Vec3, thrust_dir: Vec3,
+    ref_link_dir: Derivs, thrust_acc: float, force3: bool, dist_est: Vec3,
+) -> Vec3:
+    """Step 4 of spec §9 alone: the torque (11) of the link law (§7) at the plant state with the
+    nominal thrust per total mass ``thrust_acc`` [m/s^2]; with ``force3`` the link's commanded
+    acceleration gains -d_hat/(L M) (``dist_est``, N, world; ignored otherwise). The caller checks
+    ``p.link_control`` (a locked joint has no torque)."""
+    z = PlantCoords(load_pos, load_vel, quad_pos, quad_vel, thrust_dir)
+    x = plant_to_decoupled_of(p.quad_mass, p.load_mass, p.link_length, ZERO, ZERO, z)
+    x2 = link_law(p.link_att_weight, p.link_att_gain, p.link_rate_weight, p.link_rate_gain,
+                  x.link_dir, x.link_rate, ref_link_dir[0], ref_link_dir[1], ref_link_dir[2])
+    link_acc = x2.link_acc_cmd
+    if force3:
+        link_acc = axpy(-1.0 / (p.link_length * p.quad_mass), dist_est, link_acc)
+    return link_torque_from_acc_of(p.quad_mass, p.load_mass, p.link_length, x.link_dir, x.thrust_dir,
+                                   thrust_acc, link_acc)
+
+
 @dataclass(frozen=True)
 class DecoupledController:
     """The decoupled controller with the parameters it *believes* (spec §9).
@@ -366,3 +385,18 @@ class DecoupledController:
             thrust_acc=o.thrust_acc,
         )
         return ControlOutput(Command(o.thrust, o.quad_rate, o.link_torque), o.dist_est_rate, internals)
+
+    def link_torque_at(self, state: VehicleState, ref: RefSample, dist_est: DistEst, thrust_acc: float) -> Vec3:
+        """The joint torque [N m] the law gives at ``state`` and ``ref`` with the nominal thrust per
+        total mass ``thrust_acc`` [m/s^2] (step 4 of spec §9 with the link law of §7): the torque of
+        :meth:`evaluate` when ``thrust_acc`` is its own ``internals.thrust_acc``, without the
+        centre-of-mass law (the compensation stage places the torque at an instant of its own,
+        controller/compensation.md §5). Zero with a locked joint."""
+        if not self.link_control:
+            return ZERO
+        force3 = self.gains.disturbance_model == "force3"
+        if force3:
+            assert isinstance(dist_est, tuple)
+        return law_link_torque(self.law_params, state.quad_pos, state.quad_vel, state.load_pos, state.load_vel,
+                               state.thrust_dir, ref.link_dir, thrust_acc, force3,
+                               dist_est if isinstance(dist_est, tuple) else ZERO)

@@ -53,8 +53,9 @@ def _unit(v: Sequence[float]) -> list[float]:
 
 
 def tick_records(t: float, load_mass: float = 0.0, tick: str = "control") -> dict[str, dict[str, Any]]:
-    """The records of one control tick at ``t``: state, reference, command, applied command and
-    controller internals."""
+    """The records of one control tick at ``t``: state, reference, command, applied command,
+    controller internals, and the truth of which the state is an estimate (off by a few
+    millimetres)."""
     pos, vel, acc, jerk = _ref(t)
     decay = math.exp(-0.05 * t)
     err = [0.05 * decay * math.sin(1.3 * t), 0.04 * decay * math.cos(0.9 * t), 0.02 * math.sin(0.7 * t)]
@@ -85,6 +86,10 @@ def tick_records(t: float, load_mass: float = 0.0, tick: str = "control") -> dic
                        "heading": yaw},
         ch.COMMAND: command,
         ch.COMMAND_APPLIED: applied,
+        ch.TRUTH: {"t": t, "quad_pos": [quad[0] - 0.004 * math.sin(0.3 * t), quad[1] + 0.003, quad[2] - 0.002],
+                   "quad_vel": [quad_v[0] - 0.01 * math.cos(0.3 * t), quad_v[1], quad_v[2]], "load_pos": load,
+                   "load_vel": load_v, "attitude": att, "body_rate": rate, "specific_force": [0.0, 0.0, 9.81 + acc[2]],
+                   "thrust": thrust, "load_mass": load_mass, "resting": 0.0},
         ch.INTERNALS: {
             "t": t, "cm_pos_err": err, "cm_vel_err": err_rate, "acc_cmd": [acc[0], acc[1], acc[2] + 9.81],
             "thrust_dir_err": 1.0 - math.cos(0.01 * math.sin(t)),
@@ -150,8 +155,10 @@ def mission_events(duration_s: float) -> list[tuple[float, dict[str, Any]]]:
 
 
 def write_synthetic_log(path: str | os.PathLike[str], *, duration_s: float = 20.0, rate_hz: float = 200.0,
-                        applied: bool = True, summary: bool = True, **writer_options: Any) -> SyntheticRun:
-    """Writes a synthetic run of ``duration_s`` at ``rate_hz`` control ticks to ``path``."""
+                        applied: bool = True, summary: bool = True, truth: bool = False,
+                        **writer_options: Any) -> SyntheticRun:
+    """Writes a synthetic run of ``duration_s`` at ``rate_hz`` control ticks to ``path`` (with
+    ``truth``, the truth of which its state is an estimate too)."""
     n = int(round(duration_s * rate_hz))
     events = mission_events(duration_s)
     metadata = run_metadata(version="synthetic", backend="synthetic", seed=0, mission="synthetic",
@@ -165,6 +172,7 @@ def write_synthetic_log(path: str | os.PathLike[str], *, duration_s: float = 20.
     mass, k = 0.0, 0
     peak = 0.0
     topics = [ch.STATE, ch.REFERENCE, ch.COMMAND] + ([ch.COMMAND_APPLIED] if applied else []) + [ch.INTERNALS]
+    topics += [ch.TRUTH] if truth else []
     for i in range(n + 1):
         t = i / rate_hz
         while k < len(events) and events[k][0] <= t:

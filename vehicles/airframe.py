@@ -21,15 +21,13 @@ Each step holds the motor commands; the motors advance exactly over the step
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 from aeromanip.controller.params import VehicleParams
 from aeromanip.controller.vec3 import ZERO, Vec3
 from aeromanip.vehicles.motors import MOTOR_COUNT, MotorParams, MotorSet, torque_arms, wrench_of
-from aeromanip.vehicles.plant import full_to_locked, locked_rhs, locked_to_full, plant_rhs
+from aeromanip.vehicles.plant import Rhs, full_to_locked, locked_rhs, locked_to_full, plant_rhs
 from aeromanip.vehicles.rigid_body import RigidBodyParams, inverse, locked_inertia, torque_of_offset_force
-
-Rhs = Callable[[float, list[float]], list[float]]
 
 
 class RigidAirframe:
@@ -95,7 +93,7 @@ class RigidAirframe:
         if self.locked:
             self.omega = (ext[15], ext[16], ext[17])
             v = self._vehicle
-            return locked_to_full(ext, self.world_rate(ext, 6), v.quad_mass, v.load_mass, v.link_length)
+            return list(locked_to_full(ext, self.world_rate(ext, 6), v.quad_mass, v.load_mass, v.link_length))
         self.omega = (ext[21], ext[22], ext[23])
         return ext[:21]
 
@@ -141,7 +139,7 @@ class RigidAirframe:
 
         if self.locked:
 
-            def locked(_t: float, s: list[float]) -> list[float]:
+            def locked(_t: float, s: list[float]) -> Sequence[float]:
                 r00, r01, r02, r10, r11, r12, r20, r21, r22 = s[6:15]
                 wx, wy, wz = s[15:18]
                 out = locked_rhs(s, total_thrust, (r00 * wx + r01 * wy + r02 * wz, r10 * wx + r11 * wy + r12 * wz,
@@ -156,7 +154,7 @@ class RigidAirframe:
 
             return locked
 
-        def actuated(_t: float, s: list[float]) -> list[float]:
+        def actuated(_t: float, s: list[float]) -> Sequence[float]:
             r00, r01, r02, r10, r11, r12, r20, r21, r22 = s[12:21]
             wx, wy, wz = s[21:24]
             out = plant_rhs(s, total_thrust, (r00 * wx + r01 * wy + r02 * wz, r10 * wx + r11 * wy + r12 * wz,

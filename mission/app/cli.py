@@ -1,5 +1,5 @@
 """The ``aeromanip`` command line: ``run``, ``sim``, ``check``, ``example``, ``sim-vehicle``,
-``replay``, ``sweep`` and ``bench``.
+``sitl-bridge``, ``replay``, ``sweep`` and ``bench``.
 
 Every user error (a bad file or option, a refusal by the vehicle) is one line on stderr and exit
 code 2; a mission that fails or aborts exits with 1; a simulation that blows up the integrator
@@ -9,30 +9,32 @@ exits with 1.
 from __future__ import annotations
 
 import argparse
-import datetime
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
+from aeromanip.controller.compensation import CompensationParams
 from aeromanip.controller.params import ParameterError
 from aeromanip.logs.errors import LogError
 from aeromanip.logs.live import DEFAULT_HOST, DEFAULT_PORT, LiveView, LiveViewError
-from aeromanip.mission.app.arguments import mission_path
+from aeromanip.mission.app.arguments import default_log_path, mission_argument
 from aeromanip.mission.app.bench import run_bench
+from aeromanip.mission.app.compensate import identified_compensation
 from aeromanip.mission.app.console import ProgressPrinter, print_mission_summary, print_table, write_json
+from aeromanip.mission.app.mavlink_cli import add_mavlink_arguments, add_sim_vehicle_parser, mavlink_run_from_args
 from aeromanip.mission.app.replay import add_replay_parser
+from aeromanip.mission.app.sitl_bridge import add_sitl_bridge_parser
 from aeromanip.mission.app.sweep_cli import add_sweep_parser, add_sweep_run_arguments, sweep_run_setup
 from aeromanip.mission.errors import UserError
 from aeromanip.mission.events import EventSink, MissionEvent
 from aeromanip.mission.loop import LoopHooks, RealTimePacer
-from aeromanip.mission.mavlink_cli import add_mavlink_arguments, add_sim_vehicle_parser
-from aeromanip.mission.mavlink_run import run_over_mavlink
-from aeromanip.mission.mission_file import example_names, example_text, load_mission
+from aeromanip.mission.mavlink_run import fly_mission
+from aeromanip.mission.mission_file import example_names, example_text
 from aeromanip.mission.mission_model import Mission
 from aeromanip.mission.rates import physics_step_problem, torque_rate_problem
 from aeromanip.mission.run_log import RunLog, open_mission_live_view
-from aeromanip.mission.runner import run_mission
+from aeromanip.mission.runner import mission_compensation, run_mission
 from aeromanip.mission.scenario import continuous_problem, load_scenario, resolve_scenario_path
 from aeromanip.mission.scenario_runner import run_scenario
 from aeromanip.mission.sweep_file import load_mission_and_sweep
@@ -69,6 +71,20 @@ def cmd_sim(args: argparse.Namespace) -> int:
     problem = continuous_problem(sc.control_rate, sc.gains, sc.dynamics)
     if problem is not None:
         raise UserError(f"{sc.name}: control continuous: {problem}")
+    if not args.compensate_time_scale > 0.0:
+        raise UserError(f"--compensate-time-scale: expected a positive factor, got {args.compensate_time_scale}")
+    if args.compensate:
+        if sc.control_rate is None:
+            raise UserError("--compensate: needs a sampled control rate (--control HZ): the continuous closed loop "
+                            "has no hold interval and no vehicle response to compensate")
+        response = identified_compensation(sc.dynamics)
+        if args.compensate_time_scale != 1.0:
+            print(f"compensation: every time constant, dead time and the delay {args.compensate_time_scale:g} times "
+                  "the identified (a model that is wrong by that factor)")
+            response = response.with_time_scale(args.compensate_time_scale)
+        sc = replace(sc, compensation=CompensationParams(response, predict_hold=True))
+    elif args.compensate_time_scale != 1.0:
+        raise UserError("--compensate-time-scale: only with --compensate")
     mode = "continuous" if sc.control_rate is None else f"sampled at {sc.control_rate:g} Hz"
     if sc.torque_rate is not None:
         mode += f", torque at {sc.torque_rate:g} Hz"
@@ -130,19 +146,6 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def mission_argument(args: argparse.Namespace) -> tuple[Mission, Path]:
-    """The mission of ``MISSION.yaml`` or ``--example NAME``, and its file."""
-    path = mission_path(args)
-    return load_mission(path), path
-
-
-def default_log_path(mission_name: str) -> Path:
-    """``logs-out/<UTC time>-<mission>.mcap``."""
-    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-    safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in mission_name)
-    return Path("logs-out") / f"{stamp}-{safe}.mcap"
-
-
 def _live_error(message: str) -> None:
     print(f"aeromanip: live view: {message}", file=sys.stderr, flush=True)
 
@@ -172,6 +175,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     mission, path = mission_argument(args)
     if args.dynamics is not None:
         mission = replace(mission, dynamics=_preset(args.dynamics))
+    if args.compensate and args.backend != "sim":
+        raise UserError("--compensate: identifies the built-in simulator's dynamics; for a MAVLink vehicle put the "
+                        "values of `aeromanip replay identify LOG` in the mission's control section")
     sweep_run = sweep_run_setup(args, mission, path)
     log_path = None if args.no_log else (Path(args.log) if args.log else default_log_path(mission.name))
     live = _live_view(args, mission)
@@ -186,11 +192,18 @@ def cmd_run(args: argparse.Namespace) -> int:
     printer = ProgressPrinter(len(mission.tasks))
     print(f"mission {mission.name}: {len(mission.tasks)} task(s), joint {mission.vehicle.joint}, "
           f"backend {args.backend}, seed {seed}, speed {args.speed}", flush=True)
-    log = _run_log(log_path, live, mission, path, backend=args.backend, seed=seed, settings={"speed": args.speed})
+    compensation = None
+    if args.compensate:
+        compensation = mission_compensation(mission, identified_compensation(mission.dynamics))
+    settings: dict[str, object] = {"speed": args.speed}
+    if compensation is not None:
+        settings["compensate"] = "identified from the dynamics"
+    log = _run_log(log_path, live, mission, path, backend=args.backend, seed=seed, settings=settings)
     sink: EventSink = printer if log is None else _tee(printer, log.on_event)
     hooks = LoopHooks(pace=RealTimePacer()) if args.speed == "realtime" else None
     try:
-        result = run_mission(mission, vehicle, seed=seed, recorder=log, events=sink, hooks=hooks, backend=args.backend)
+        result = run_mission(mission, vehicle, seed=seed, recorder=log, events=sink, hooks=hooks, backend=args.backend,
+                             compensation=compensation)
     except BaseException:
         if log is not None:
             log.close(None)
@@ -216,13 +229,14 @@ def _tee(*sinks: EventSink) -> EventSink:
 def _run_mavlink(args: argparse.Namespace, mission: Mission, path: Path, log_path: Path | None,
                  live: LiveView | None) -> int:
     """``run --backend mavlink|mavsdk``: the MAVLink flight (mission/mavlink_run.py)."""
+    run = mavlink_run_from_args(args)
     print(f"mission {mission.name}: {len(mission.tasks)} task(s), joint {mission.vehicle.joint}, "
           f"backend {args.backend}, {args.connect}", flush=True)
 
     def open_log(settings: dict[str, object]) -> RunLog | None:
         return _run_log(log_path, live, mission, path, backend=args.backend, seed=None, settings=settings)
 
-    code, summary = run_over_mavlink(args, mission, path, open_log, ProgressPrinter(len(mission.tasks)))
+    code, summary = fly_mission(mission, run, ProgressPrinter(len(mission.tasks)), open_log)
     if summary is not None:
         print_mission_summary(summary)
         if log_path is not None:
@@ -267,6 +281,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--log", metavar="FILE.mcap", help="write an MCAP log of the run")
     p.add_argument("--dynamics", metavar="PRESET", help=f"the simulated vehicle's dynamics ({', '.join(PRESETS)}; "
                    "overrides the file's dynamics section)")
+    p.add_argument("--compensate", action="store_true", help="compensate the vehicle's response as identified from "
+                   "the dynamics (rate loop, motors, joint-torque reaction, state delay) and the zero-order hold")
+    p.add_argument("--compensate-time-scale", type=float, default=1.0, metavar="FACTOR",
+                   help="with --compensate: scale every identified time constant, dead time and the delay by FACTOR "
+                        "(e.g. 0.7 or 1.3: how the compensation degrades when its model is wrong)")
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("run", help="fly a pick-and-place mission (built-in simulator by default)")
@@ -282,6 +301,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-log", action="store_true", help="do not write a log")
     p.add_argument("--dynamics", metavar="PRESET", help=f"the built-in simulator's vehicle dynamics "
                    f"({', '.join(PRESETS)}; overrides the mission's dynamics section)")
+    p.add_argument("--compensate", action="store_true", help="compensate the simulated vehicle's response as "
+                   "identified from its dynamics, and the zero-order hold (overrides the control section's lags)")
     p.add_argument("--live", nargs="?", const=f"{DEFAULT_HOST}:{DEFAULT_PORT}", metavar="[HOST:]PORT",
                    help=f"serve the run's channels live to Foxglove over its WebSocket protocol (default "
                         f"{DEFAULT_HOST}:{DEFAULT_PORT}); use with --speed realtime or a MAVLink backend")
@@ -298,6 +319,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_example)
 
     add_sim_vehicle_parser(sub)
+    add_sitl_bridge_parser(sub)
     add_replay_parser(sub)
     add_sweep_parser(sub)
 

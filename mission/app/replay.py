@@ -1,7 +1,8 @@
 """``aeromanip replay``: look at a run's MCAP log afterwards.
 
 ``add_replay_parser(subparsers)`` registers ``replay`` with the sub-commands ``info``, ``plot``,
-``export``, ``recover``, ``layout`` and ``rerun`` (:mod:`aeromanip.mission.app.rerun`). Each
+``export``, ``recover``, ``layout``, ``rerun`` (:mod:`aeromanip.mission.app.rerun`) and
+``identify`` (:mod:`aeromanip.mission.app.identify`). Each
 handler takes the parsed arguments and returns the exit code; a problem with a file is one line on
 stderr (``aeromanip: error: FILE: what``) and exit code 2, never a traceback
 (:class:`aeromanip.mission.errors.UserError`).
@@ -21,6 +22,7 @@ from aeromanip.logs.export import EXPORTABLE, export_csv
 from aeromanip.logs.layout import layout_json
 from aeromanip.logs.reader import LogReader
 from aeromanip.logs.recover import recover
+from aeromanip.mission.app.identify import add_identify_parser
 from aeromanip.mission.app.report import format_report
 from aeromanip.mission.app.rerun import add_rerun_parser
 from aeromanip.mission.app.timeline import build_report
@@ -65,7 +67,13 @@ def cmd_replay_plot(args: argparse.Namespace) -> int:
     from aeromanip.mission.app.log_plots import write_plots  # matplotlib: heavy, only for plots
 
     with LogReader(args.log) as log:
-        files = write_plots(log, args.out)
+        if args.truth is None:
+            files = write_plots(log, args.out)
+        else:
+            with LogReader(args.truth) as truth:
+                if ch.TRUTH not in truth.topics:
+                    raise UserError(f"{args.truth}: no {ch.TRUTH} channel (expected the log of aeromanip sitl-bridge)")
+                files = write_plots(log, args.out, truth)
     for f in files:
         print(f)
     return 0
@@ -128,6 +136,8 @@ def add_replay_parser(subparsers: Any) -> Any:
     p = sub.add_parser("plot", help="PNG plots of the path, errors, commands, estimate and mass")
     p.add_argument("log", metavar="LOG", help="an aeromanip MCAP log")
     p.add_argument("--out", required=True, metavar="DIR", help="directory for the PNGs (created if needed)")
+    p.add_argument("--truth", metavar="BRIDGE.mcap",
+                   help="the flight's truth from another log (aeromanip sitl-bridge's): plots the estimate's error")
     p.set_defaults(func=cmd_replay_plot)
 
     p = sub.add_parser("export", help="tidy CSV, one file per channel")
@@ -146,4 +156,5 @@ def add_replay_parser(subparsers: Any) -> Any:
     p = sub.add_parser("layout", help="print the Foxglove layout of a run (aeromanip replay layout > aeromanip.json)")
     p.set_defaults(func=cmd_replay_layout)
     add_rerun_parser(sub)
+    add_identify_parser(sub)
     return sub

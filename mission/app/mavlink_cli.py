@@ -2,7 +2,7 @@
 mission's simulator, :func:`mission_plant_factory`), and the
 options and config builder the ``run`` command uses for ``--backend mavlink|mavsdk``.
 
-``mission/cli.py`` registers the command with ``add_sim_vehicle_parser(subparsers)`` and adds
+``mission/app/cli.py`` registers the command with ``add_sim_vehicle_parser(subparsers)`` and adds
 the connection options to ``run`` with ``add_mavlink_arguments(parser)``.
 """
 
@@ -12,12 +12,11 @@ import argparse
 import signal
 import sys
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-if TYPE_CHECKING:  # the MAVLink modules load only when a MAVLink command runs
-    from aeromanip.vehicles.mavlink.backend import MavlinkConfig
-
+from aeromanip.mission.app.arguments import positive_float
 from aeromanip.mission.errors import UserError
+from aeromanip.mission.mavlink_run import MavlinkRun
 from aeromanip.mission.mission_model import Mission
 from aeromanip.mission.sim_setup import mission_simulator
 from aeromanip.vehicles.simulator import SimulatedVehicle
@@ -26,16 +25,6 @@ from aeromanip.vehicles.simulator import SimulatedVehicle
 def _error(message: str) -> int:
     print(f"aeromanip: error: {message}", file=sys.stderr)
     return 2
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value > 0.0:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return value
 
 
 def _stall(text: str) -> tuple[float, float]:
@@ -64,16 +53,16 @@ def add_sim_vehicle_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--stock-params", action="store_true",
                    help="boot with the autopilot's stock parameters (the backend then refuses to arm)")
     p.add_argument("--signing-key", metavar="KEY", help="MAVLink 2 signing: 64 hex characters or a passphrase")
-    p.add_argument("--speed", type=_positive_float, default=1.0, metavar="F",
+    p.add_argument("--speed", type=positive_float, default=1.0, metavar="F",
                    help="run at F times real time (default 1)")
-    p.add_argument("--tick", type=_positive_float, default=0.002, metavar="S",
+    p.add_argument("--tick", type=positive_float, default=0.002, metavar="S",
                    help="physics/autopilot step in seconds (default 0.002)")
     p.add_argument("--hover-thrust", type=float, default=0.36, metavar="N",
                    help="normalised thrust that truly hovers the vehicle (default 0.36)")
     p.add_argument("--joint", choices=("locked", "actuated"), default="locked", help="default locked")
     p.add_argument("--stall-telemetry", type=_stall, metavar="START:DURATION",
                    help="stop the telemetry (not heartbeats) START s after arming for DURATION s")
-    p.add_argument("--duration", type=_positive_float, metavar="S", help="exit after S s of vehicle time")
+    p.add_argument("--duration", type=positive_float, metavar="S", help="exit after S s of vehicle time")
     p.add_argument("--no-gripper-state", action="store_true",
                    help="do not report the gripper's state (the runner then confirms grasps by lifting)")
     p.add_argument("--seed", type=int, metavar="N", help="turbulence seed (default: the mission file's)")
@@ -155,33 +144,29 @@ def add_mavlink_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--connect", metavar="URL",
                    help="udpin:HOST:PORT, udpout:HOST:PORT, udpout://HOST:PORT, tcp:HOST:PORT or /dev/ttyX:BAUD")
     g.add_argument("--autopilot", choices=("ardupilot", "px4"), help="expected autopilot (default: from the heartbeat)")
-    g.add_argument("--rate", type=_positive_float, default=50.0, metavar="HZ", help="control rate (default 50)")
+    g.add_argument("--rate", type=positive_float, default=50.0, metavar="HZ", help="control rate (default 50)")
     g.add_argument("--signing-key", metavar="KEY", help="MAVLink 2 signing key (pymavlink backend only)")
     g.add_argument("--arm", action="store_true", help="arm the vehicle (never done without this flag)")
     g.add_argument("--configure", action="store_true", help="set the autopilot parameters the checks ask for")
 
 
-def mavlink_config_from_args(args: argparse.Namespace, mass_cal_kg: float, link_length_m: float,
-                             hover_norm: float | None = None) -> MavlinkConfig:
-    """A :class:`vehicles.mavlink.backend.MavlinkConfig` from the ``run`` options; raises
+def mavlink_run_from_args(args: argparse.Namespace) -> MavlinkRun:
+    """The :class:`aeromanip.mission.mavlink_run.MavlinkRun` of the ``run`` options; raises
     :class:`aeromanip.mission.errors.UserError` with a one-line reason."""
-    from aeromanip.vehicles.mavlink.backend import MavlinkConfig
-    from aeromanip.vehicles.mavlink.link import LinkError, parse_signing_key, parse_url
+    from aeromanip.vehicles.mavlink.link import LinkError, parse_signing_key
 
     if not args.connect:
         raise UserError("--connect: required with a MAVLink backend")
     try:
-        parse_url(args.connect)
         key = parse_signing_key(args.signing_key) if args.signing_key is not None else None
-        return MavlinkConfig(url=args.connect, mass_cal_kg=mass_cal_kg, link_length_m=link_length_m,
-                             autopilot=args.autopilot, rate_hz=args.rate, hover_norm=hover_norm,
-                             signing_key=key)  # fmt: skip
+        return MavlinkRun(backend=args.backend, url=args.connect, rate_hz=float(args.rate), autopilot=args.autopilot,
+                          signing_key=key, arm=bool(args.arm), configure=bool(args.configure))  # fmt: skip
     except (LinkError, ValueError) as exc:
         raise UserError(str(exc)) from None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m mission.mavlink_cli sim-vehicle ...`` (the same as ``aeromanip sim-vehicle``)."""
+    """``python -m aeromanip.mission.app.mavlink_cli sim-vehicle ...`` (the same as ``aeromanip sim-vehicle``)."""
     parser = argparse.ArgumentParser(prog="aeromanip")
     sub = parser.add_subparsers(dest="command", required=True)
     add_sim_vehicle_parser(sub)
