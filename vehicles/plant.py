@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from typing import Any
 
 from aeromanip.controller.types import VehicleState
 from aeromanip.controller.vec3 import Vec3, orthonormalized
@@ -102,21 +101,18 @@ def plant_rhs(
 Rhs = Callable[[float, list[float]], Sequence[float]]
 
 
-def rk4_step(f: Rhs, t: float, s: Sequence[float], h: float) -> list[float]:
-    """One classical Runge-Kutta step of ``s' = f(t, s)`` for a state of any length (a list)."""
-    return list(rk4_step_with(f, t, s, h, (), _stage_any, _rk4_sum_any))
+def rk4_step(f: Rhs, t: float, s: list[float], h: float) -> list[float]:
+    """One classical Runge-Kutta step of ``s' = f(t, s)`` for a state of any length (a list).
 
-
-def rk4_step_with(f: Any, t: float, s: Any, h: float, args: Any, stage: Any, finish: Any) -> Any:
-    """One classical Runge-Kutta step of ``s' = f(t, s, *args)``, with the stage ``stage(h, k, s)
-    = s + h k`` and the update ``finish(s, k1, k2, k3, k4, h/6)`` for the state's container (the one
-    RK4 of the simulator; the compiled path passes compiled ``f``, ``stage`` and ``finish``)."""
+    The plant's own steps (:func:`plant_step`, :func:`locked_step`) write the same four stages out
+    on their vector fields by name: a compiled function can be cached on disk only when it calls
+    the compiled functions it needs by name (numba cannot cache one that passes them as values)."""
     h2 = 0.5 * h
-    k1 = f(t, s, *args)
-    k2 = f(t + h2, stage(h2, k1, s), *args)
-    k3 = f(t + h2, stage(h2, k2, s), *args)
-    k4 = f(t + h, stage(h, k3, s), *args)
-    return finish(s, k1, k2, k3, k4, h / 6.0)
+    k1 = f(t, s)
+    k2 = f(t + h2, _stage_any(h2, k1, s))
+    k3 = f(t + h2, _stage_any(h2, k2, s))
+    k4 = f(t + h, _stage_any(h, k3, s))
+    return _rk4_sum_any(s, k1, k2, k3, k4, h / 6.0)
 
 
 def _stage_any(h: float, k: Sequence[float], s: Sequence[float]) -> list[float]:
@@ -200,22 +196,20 @@ def rk4_sum15(
     )
 
 
-def plant_field(
-    _t: float, s: Sequence[float], total_thrust: float, quad_rate: Vec3, link_torque: Vec3, quad_mass: float,
-    load_mass: float, gravity: float, external_force: Vec3 | None,
-) -> State:
-    """:func:`plant_rhs` as a vector field of time (for :func:`rk4_step_with`)."""
-    return plant_rhs(s, total_thrust, quad_rate, link_torque, quad_mass, load_mass, gravity, external_force)
-
-
 def plant_step(
     s: State, h: float, total_thrust: float, quad_rate: Vec3, link_torque: Vec3, quad_mass: float, load_mass: float,
     gravity: float, external_force: Vec3 | None,
 ) -> State:
-    """One RK4 step of ``h`` [s] of the plant (actuated joint) holding its inputs."""
-    return rk4_step_with(plant_field, 0.0, s, h,
-                         (total_thrust, quad_rate, link_torque, quad_mass, load_mass, gravity, external_force),
-                         stage21, rk4_sum21)
+    """One classical RK4 step of ``h`` [s] of the plant (actuated joint, :func:`plant_rhs`) holding its inputs."""
+    h2 = 0.5 * h
+    k1 = plant_rhs(s, total_thrust, quad_rate, link_torque, quad_mass, load_mass, gravity, external_force)
+    k2 = plant_rhs(stage21(h2, k1, s), total_thrust, quad_rate, link_torque, quad_mass, load_mass, gravity,
+                   external_force)
+    k3 = plant_rhs(stage21(h2, k2, s), total_thrust, quad_rate, link_torque, quad_mass, load_mass, gravity,
+                   external_force)
+    k4 = plant_rhs(stage21(h, k3, s), total_thrust, quad_rate, link_torque, quad_mass, load_mass, gravity,
+                   external_force)
+    return rk4_sum21(s, k1, k2, k3, k4, h / 6.0)
 
 
 def constraint_drift(s: Sequence[float], link_length: float) -> tuple[float, float]:
@@ -284,23 +278,21 @@ def locked_rhs(
     )
 
 
-def locked_field(
-    _t: float, s: Sequence[float], total_thrust: float, quad_rate: Vec3, total_mass: float, gravity: float,
-    external_force: Vec3 | None,
-) -> State:
-    """:func:`locked_rhs` as a vector field of time (for :func:`rk4_step_with`)."""
-    return locked_rhs(s, total_thrust, quad_rate, total_mass, gravity, external_force)
-
-
 def locked_step(
     s: Sequence[float], h: float, total_thrust: float, quad_rate: Vec3, quad_mass: float, load_mass: float,
     link_length: float, gravity: float, external_force: Vec3 | None,
 ) -> State:
-    """One RK4 step of ``h`` [s] of the locked body from the 21-float plant state ``s`` holding
-    its inputs, returned as the 21-float plant state (turning at ``quad_rate``)."""
-    body = rk4_step_with(locked_field, 0.0, full_to_locked(s, quad_mass, load_mass), h,
-                         (total_thrust, quad_rate, quad_mass + load_mass, gravity, external_force), stage15, rk4_sum15)
-    return locked_to_full(body, quad_rate, quad_mass, load_mass, link_length)
+    """One classical RK4 step of ``h`` [s] of the locked body (:func:`locked_rhs`) from the
+    21-float plant state ``s`` holding its inputs, returned as the 21-float plant state (turning
+    at ``quad_rate``)."""
+    tot = quad_mass + load_mass
+    b = full_to_locked(s, quad_mass, load_mass)
+    h2 = 0.5 * h
+    k1 = locked_rhs(b, total_thrust, quad_rate, tot, gravity, external_force)
+    k2 = locked_rhs(stage15(h2, k1, b), total_thrust, quad_rate, tot, gravity, external_force)
+    k3 = locked_rhs(stage15(h2, k2, b), total_thrust, quad_rate, tot, gravity, external_force)
+    k4 = locked_rhs(stage15(h, k3, b), total_thrust, quad_rate, tot, gravity, external_force)
+    return locked_to_full(rk4_sum15(b, k1, k2, k3, k4, h / 6.0), quad_rate, quad_mass, load_mass, link_length)
 
 
 def full_to_locked(s: Sequence[float], quad_mass: float, load_mass: float) -> State:

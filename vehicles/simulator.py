@@ -37,7 +37,9 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any, NamedTuple, Protocol
 
+import numpy as np
 from aeromanip.controller.params import ParameterError, VehicleParams, require_positive
 from aeromanip.controller.types import Command, VehicleState
 from aeromanip.controller.vec3 import ZERO, Vec3
@@ -63,9 +65,11 @@ from aeromanip.vehicles.sim_world import (
     STAND_RADIUS,
     ObjectStates,
     SimWorld,
+    highest_surface,
     surface_height,
 )
 from aeromanip.vehicles.state_sensing import StateSensor
+from aeromanip.vehicles.turbulence import GroundTurbulence, gust_force, gust_step
 from aeromanip.vehicles.vehicle import ActionKind, ActionOutcome, VehicleAction
 
 Feedback = Callable[[float, VehicleState, float], tuple[Command, float]]
@@ -123,6 +127,97 @@ def lifts_off(total_thrust: float, thrust_dir_z: float, total_mass: float, gravi
     return total_thrust * thrust_dir_z > total_mass * gravity
 
 
+class HeldSteps(NamedTuple):
+    """What :func:`held_steps` leaves: the plant state, the physics steps taken in all, whether at
+    rest, the gusts' processes and the next unused normal, the largest drifts so far, and
+    ``status``: :data:`HELD_DONE`, :data:`HELD_NEED_NOISE` (stopped before a step whose gust needs
+    the next block of normals), :data:`HELD_NOT_FINITE` or :data:`HELD_DRIFTED` (the step that broke
+    down was taken: ``drift`` is its drift)."""
+
+    state: State
+    steps: int
+    resting: bool
+    gust: Vec3
+    noise_index: int
+    max_drift: float
+    max_velocity_drift: float
+    status: int
+    drift: float
+
+
+HELD_DONE = 0
+HELD_NEED_NOISE = 1
+HELD_NOT_FINITE = 2
+HELD_DRIFTED = 3
+_NO_NOISE = np.zeros(0)
+
+
+class HeldStepper(Protocol):
+    """:func:`held_steps`, plain or compiled."""
+
+    def __call__(
+        self, s: State, n: int, h: float, steps: int, resting: bool, total_thrust: float, quad_rate: Vec3,
+        link_torque: Vec3, quad_mass: float, load_mass: float, link_length: float, gravity: float, locked: bool,
+        gusty: bool, gust: Vec3, noise: Sequence[float], noise_index: int, gust_decay: float, gust_drive: float,
+        gust_std: float, gust_height: float, pads: Sequence[Sequence[float]], pad_radius: float, ground_z: float,
+        max_drift: float, max_velocity_drift: float,
+    ) -> HeldSteps: ...
+
+
+def held_steps(
+    s: State, n: int, h: float, steps: int, resting: bool, total_thrust: float, quad_rate: Vec3, link_torque: Vec3,
+    quad_mass: float, load_mass: float, link_length: float, gravity: float, locked: bool,
+    gusty: bool, gust: Vec3, noise: Sequence[float], noise_index: int, gust_decay: float, gust_drive: float,
+    gust_std: float, gust_height: float, pads: Sequence[Sequence[float]], pad_radius: float, ground_z: float,
+    max_drift: float, max_velocity_drift: float,
+) -> HeldSteps:
+    """``n`` physics steps of ``h`` [s] of the plant holding its inputs (the true thrust
+    ``total_thrust`` = U + b [N], rate, torque; the locked body with ``locked``), one definition for
+    the plain and the compiled path: per step, lift-off from rest, the ground turbulence's gust
+    (``gusty``: :func:`gust_step` on three normals from ``noise`` at ``noise_index``, the force of
+    :func:`gust_force` at the quadrotor's height above the surface under it, ``pads``/``pad_radius``/
+    ``ground_z``), the RK4 step, the finiteness and drift checks and the re-projection onto the
+    constraint set of :meth:`SimulatedVehicle._finish_step`. Stops early with the status of
+    :class:`HeldSteps`."""
+    tot = quad_mass + load_mass
+    for _ in range(n):
+        if resting:
+            if not lifts_off(total_thrust, s[20], tot, gravity):
+                steps += 1
+                continue
+            resting = False
+        if gusty:
+            if noise_index + 3 > len(noise):
+                return HeldSteps(s, steps, resting, gust, noise_index, max_drift, max_velocity_drift,
+                                 HELD_NEED_NOISE, 0.0)
+            gust = gust_step(gust, noise[noise_index], noise[noise_index + 1], noise[noise_index + 2], gust_decay,
+                             gust_drive)
+            noise_index += 3
+            force = gust_force(gust, gust_std, gust_height,
+                               s[8] - highest_surface(pads, pad_radius, s[6], s[7], ground_z))
+            if locked:
+                s = locked_step(s, h, total_thrust, quad_rate, quad_mass, load_mass, link_length, gravity, force)
+            else:
+                s = plant_step(s, h, total_thrust, quad_rate, link_torque, quad_mass, load_mass, gravity, force)
+        elif locked:
+            s = locked_step(s, h, total_thrust, quad_rate, quad_mass, load_mass, link_length, gravity, None)
+        else:
+            s = plant_step(s, h, total_thrust, quad_rate, link_torque, quad_mass, load_mass, gravity, None)
+        steps += 1
+        if not state_is_finite(s):
+            return HeldSteps(s, steps, resting, gust, noise_index, max_drift, max_velocity_drift, HELD_NOT_FINITE, 0.0)
+        d, dv = constraint_drift(s, link_length)
+        if drift_breaks_down(d, link_length):
+            return HeldSteps(s, steps, resting, gust, noise_index, max_drift, max_velocity_drift, HELD_DRIFTED, d)
+        if d > max_drift:
+            max_drift = d
+        if dv > max_velocity_drift:
+            max_velocity_drift = dv
+        if needs_projection(d, dv, steps):
+            s = projected_onto_constraints(s, quad_mass, load_mass, link_length)
+    return HeldSteps(s, steps, resting, gust, noise_index, max_drift, max_velocity_drift, HELD_DONE, 0.0)
+
+
 def landing_accepted(s: State, has_stand: bool, stand: Vec3, surface_z: float) -> bool:
     """Whether a landing is accepted: slow, and the quadrotor on the launch stand (``stand``, when
     ``has_stand``) or the link tip just above the surface under it (height ``surface_z`` [m])."""
@@ -175,7 +270,9 @@ class SimulatedVehicle:
     (None: free flight, no gripper); resting: start at rest on a surface (thrust must exceed the
     weight to lift off); limits: actuator limits applied to every command (None: none);
     dynamics: the vehicle's dynamics and state sensing (None: ideal, the true state); seed: the
-    seed of the sensing noise.
+    seed of the sensing noise; step_kernel: the held plant's steps, :func:`held_steps` (None) or
+    the same function compiled (``mission/fast_compile.py``), which takes the gusts' normals and
+    the world's pads as float arrays.
     """
 
     def __init__(
@@ -191,8 +288,12 @@ class SimulatedVehicle:
         limits: CommandLimits | None = None,
         dynamics: VehicleDynamics | None = None,
         seed: int = 0,
+        step_kernel: HeldStepper | None = None,
     ) -> None:
         self.physics_step = require_positive("physics_step", physics_step)
+        self._step_kernel: HeldStepper = held_steps if step_kernel is None else step_kernel
+        self._pads: tuple[SimWorld, Any] | None = None
+        self._noise: tuple[list[float], Any] | None = None
         if joint not in JOINTS:
             raise ParameterError("joint", f"expected one of {', '.join(JOINTS)}, got {joint!r}")
         self.joint = joint
@@ -465,7 +566,81 @@ class SimulatedVehicle:
         self._advance_held(n, self._cmd)
 
     def _advance_held(self, n: int, cmd: Command) -> None:
-        """``n`` physics steps of the plant holding ``cmd`` (applied at once)."""
+        """``n`` physics steps of the plant holding ``cmd`` (applied at once): :func:`held_steps`
+        (the plain or the compiled one, ``step_kernel``), with the ground turbulence's normals
+        drawn as it needs them and the sensed state recorded after every step; another external
+        force (any callable) steps in Python (:meth:`_advance_held_with`)."""
+        force = self._force
+        if force is not None and not isinstance(force, GroundTurbulence):
+            self._advance_held_with(n, cmd)
+            return
+        if self._sensor is None:
+            self._held(n, cmd, force, self._step_kernel)
+        else:
+            for _ in range(n):
+                self._held(1, cmd, force, self._step_kernel)
+                self._record()
+
+    def _held(self, n: int, cmd: Command, turbulence: GroundTurbulence | None, kernel: HeldStepper) -> None:
+        """:meth:`_advance_held` without the sensor, through ``kernel``. A batch that fails with a
+        division by zero or an overflow is stepped again, one step at a time, by the plain
+        :func:`held_steps` from where it started (the same arithmetic), to name the step that fails."""
+        veh = self._plant.vehicle
+        total = cmd.thrust + self._plant.thrust_disturbance
+        locked = self.joint == "locked"
+        compiled = kernel is not held_steps
+        world = turbulence.world if turbulence is not None else self.world
+        pads = self._pads_array(world) if compiled else world.pads
+        left = n
+        while left > 0:
+            noise: Any = _NO_NOISE if compiled else []
+            gust, index, decay, drive, std, height = ZERO, 0, 0.0, 0.0, 0.0, 1.0
+            if turbulence is not None:
+                gust, noise_list, index = turbulence.gust_state()
+                noise = self._noise_array(noise_list) if compiled else noise_list
+                decay, drive, std, height = turbulence.decay, turbulence.drive, turbulence.force_std, turbulence.height
+            start = self._steps
+            try:
+                out = kernel(self._s, left, self.physics_step, start, self.resting, total, cmd.quad_rate,
+                             cmd.link_torque, veh.quad_mass, veh.load_mass, veh.link_length, veh.gravity, locked,
+                             turbulence is not None, gust, noise, index, decay, drive, std, height, pads,
+                             world.pad_radius, world.ground_z, self.max_constraint_drift,
+                             self.max_velocity_constraint_drift)
+            except (ZeroDivisionError, OverflowError):
+                if left == 1 and not compiled:
+                    raise SimulationDivergedError(self._t, "the link collapsed (zero length) or a value "
+                                                  "overflowed") from None
+                for _ in range(left):
+                    self._held(1, cmd, turbulence, held_steps)
+                return
+            self._s, self._steps, self.resting = out.state, out.steps, out.resting
+            self._t = self._t0 + out.steps * self.physics_step
+            self.max_constraint_drift = out.max_drift
+            self.max_velocity_constraint_drift = out.max_velocity_drift
+            if turbulence is not None:
+                turbulence.set_gust_state(out.gust, out.noise_index)
+            left -= out.steps - start
+            if out.status == HELD_NEED_NOISE:
+                assert turbulence is not None
+                turbulence.draw_more()
+            elif out.status == HELD_NOT_FINITE:
+                raise SimulationDivergedError(self._t, "the state is no longer finite")
+            elif out.status == HELD_DRIFTED:
+                raise SimulationDivergedError(self._t, f"link length off by {out.drift:.3g} m in one step")
+
+    def _pads_array(self, world: SimWorld) -> Any:
+        if self._pads is None or self._pads[0] is not world:
+            self._pads = (world, np.array(world.pads, dtype=np.float64).reshape(-1, 3))
+        return self._pads[1]
+
+    def _noise_array(self, noise: list[float]) -> Any:
+        if self._noise is None or self._noise[0] is not noise:
+            self._noise = (noise, np.array(noise, dtype=np.float64))
+        return self._noise[1]
+
+    def _advance_held_with(self, n: int, cmd: Command) -> None:
+        """``n`` physics steps of the plant holding ``cmd`` under an external force that is not the
+        ground turbulence (any callable, stepped in Python)."""
         veh = self._plant.vehicle
         big, small, g, L = veh.quad_mass, veh.load_mass, veh.gravity, veh.link_length
         total = cmd.thrust + self._plant.thrust_disturbance

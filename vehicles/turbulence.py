@@ -44,6 +44,37 @@ class GroundTurbulence:
         self._i += 1
         return v
 
+    @property
+    def decay(self) -> float:
+        """The processes' decay per physics step, exp(-h/correlation_time)."""
+        return self._decay
+
+    @property
+    def drive(self) -> float:
+        """The normals' weight per physics step, sqrt(1 - decay^2) (unit variance)."""
+        return self._drive
+
+    @property
+    def world(self) -> SimWorld:
+        """The surfaces under the quadrotor that set its height (pads and ground)."""
+        return self._world
+
+    def gust_state(self) -> tuple[Vec3, list[float], int]:
+        """The processes now, the drawn normals and the index of the next unused one (for a
+        caller that steps the processes itself: :func:`gust_step` on three normals per step, then
+        :meth:`set_gust_state`)."""
+        return self._x, self._noise, self._i
+
+    def set_gust_state(self, x: Vec3, index: int) -> None:
+        """The processes and the next unused normal after a caller's steps."""
+        self._x, self._i = x, index
+
+    def draw_more(self) -> None:
+        """Append the next block of normals to the unused ones (the stream is the same as
+        :meth:`__call__` draws it: blocks of the seeded generator, in order)."""
+        self._noise = self._noise[self._i:] + self._rng.standard_normal(_BLOCK).tolist()
+        self._i = 0
+
     def __call__(self, t: float, state: VehicleState) -> Vec3:
         self._x = gust_step(self._x, self._normal(), self._normal(), self._normal(), self._decay, self._drive)
         P = state.quad_pos
