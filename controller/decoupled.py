@@ -14,10 +14,11 @@ let a caller handle both models alike.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
-from aeromanip.controller.bounded_di import BoundedLaw, DIEval, SaturatedDoubleIntegrator
+from aeromanip.controller.bounded_di import BoundedLaw, DIEval, SaturatedDoubleIntegrator, saturated_di
 from aeromanip.controller.cm_law import CMLawOutput, cm_law_from_di, quad_rate_for_acc_rate
 from aeromanip.controller.estimator import (
     euler_step,
@@ -247,6 +248,41 @@ def law_link_torque(
                                    thrust_acc, link_acc)
 
 
+def evaluate_thrust(
+    p: LawParams, quad_pos: Vec3, quad_vel: Vec3, load_pos: Vec3, load_vel: Vec3, attitude: Mat3,
+    ref_quad_pos: Derivs, ref_link_dir: Derivs, heading: float, dist_est: float,
+) -> LawOutput:
+    """The whole law of spec §9 with the thrust model and spec §5's bounded law at the gains'
+    amplitudes (:func:`law_coords`, :func:`~aeromanip.controller.bounded_di.saturated_di`,
+    :func:`law_thrust`): what :meth:`DecoupledController.evaluate` computes, in one function of
+    floats and tuples (the one call the compiled path makes per evaluation)."""
+    cm_ref, x = law_coords(p, quad_pos, quad_vel, load_pos, load_vel, column(attitude, 2), ref_quad_pos, ref_link_dir)
+    di = saturated_di(p.pos_sat_amp, p.vel_sat_amp, p.di_lyap_weight, x.cm_pos_err, x.cm_vel_err)
+    return law_thrust(p, x, cm_ref, di, attitude, ref_link_dir, heading, dist_est)
+
+
+def evaluate_force3(
+    p: LawParams, quad_pos: Vec3, quad_vel: Vec3, load_pos: Vec3, load_vel: Vec3, attitude: Mat3,
+    ref_quad_pos: Derivs, ref_link_dir: Derivs, heading: float, dist_est: Vec3,
+) -> LawOutput:
+    """:func:`evaluate_thrust` with the force model (:func:`law_force3`)."""
+    cm_ref, x = law_coords(p, quad_pos, quad_vel, load_pos, load_vel, column(attitude, 2), ref_quad_pos, ref_link_dir)
+    di = saturated_di(p.pos_sat_amp, p.vel_sat_amp, p.di_lyap_weight, x.cm_pos_err, x.cm_vel_err)
+    return law_force3(p, x, cm_ref, di, attitude, ref_link_dir, heading, dist_est)
+
+
+class LawKernels(NamedTuple):
+    """The functions :class:`DecoupledController` evaluates the law with: these plain ones
+    (:data:`PLAIN_LAW`), or the same functions compiled (``mission/fast_compile.py``)."""
+
+    thrust: Callable[..., LawOutput]
+    force3: Callable[..., LawOutput]
+    link_torque: Callable[..., Vec3]
+
+
+PLAIN_LAW = LawKernels(evaluate_thrust, evaluate_force3, law_link_torque)
+
+
 @dataclass(frozen=True)
 class DecoupledController:
     """The decoupled controller with the parameters it *believes* (spec §9).
@@ -268,12 +304,14 @@ class DecoupledController:
     gains: Gains = field(default_factory=Gains)
     di_law: BoundedLaw | None = None
     link_control: bool = True
+    kernels: LawKernels = PLAIN_LAW
 
     def __post_init__(self) -> None:
         if self.di_law is None:
             g = self.gains
             law = SaturatedDoubleIntegrator(g.pos_sat_amp, g.vel_sat_amp, g.di_lyap_weight)
             object.__setattr__(self, "di_law", law)
+        object.__setattr__(self, "_compilable", self.compilable)
         veh, g = self.vehicle, self.gains
         object.__setattr__(self, "_law_params", LawParams(
             veh.quad_mass, veh.load_mass, veh.link_length, veh.gravity, veh.total_mass, veh.cm_offset,
@@ -358,17 +396,24 @@ class DecoupledController:
         law = self.di_law
         assert law is not None
         p = self.law_params
-        cm_ref, x = law_coords(p, state.quad_pos, state.quad_vel, state.load_pos, state.load_vel,
-                               column(state.attitude, 2), ref.quad_pos, ref.link_dir)
-        di = law.evaluate(x.cm_pos_err, x.cm_vel_err)
-        if self.gains.disturbance_model == "force3":
+        force3 = self.gains.disturbance_model == "force3"
+        if force3:
             if not (isinstance(dist_est, tuple) and len(dist_est) == 3):
                 raise TypeError(f"disturbance_model force3: the estimate d_hat is a 3-tuple, got {dist_est!r}")
-            o = law_force3(p, x, cm_ref, di, state.attitude, ref.link_dir, ref.heading, dist_est)
+        elif isinstance(dist_est, tuple):
+            raise TypeError(f"disturbance_model thrust: the estimate b_hat is a float, got {dist_est!r}")
+        if self.__dict__["_compilable"]:
+            kernel = self.kernels.force3 if force3 else self.kernels.thrust
+            o = kernel(p, state.quad_pos, state.quad_vel, state.load_pos, state.load_vel, state.attitude,
+                       ref.quad_pos, ref.link_dir, ref.heading, dist_est)
         else:
+            cm_ref, x = law_coords(p, state.quad_pos, state.quad_vel, state.load_pos, state.load_vel,
+                                   column(state.attitude, 2), ref.quad_pos, ref.link_dir)
+            di = law.evaluate(x.cm_pos_err, x.cm_vel_err)
             if isinstance(dist_est, tuple):
-                raise TypeError(f"disturbance_model thrust: the estimate b_hat is a float, got {dist_est!r}")
-            o = law_thrust(p, x, cm_ref, di, state.attitude, ref.link_dir, ref.heading, dist_est)
+                o = law_force3(p, x, cm_ref, di, state.attitude, ref.link_dir, ref.heading, dist_est)
+            else:
+                o = law_thrust(p, x, cm_ref, di, state.attitude, ref.link_dir, ref.heading, dist_est)
         internals = ControlInternals(
             cm_pos_err=o.cm_pos_err,
             cm_vel_err=o.cm_vel_err,
@@ -397,6 +442,6 @@ class DecoupledController:
         force3 = self.gains.disturbance_model == "force3"
         if force3:
             assert isinstance(dist_est, tuple)
-        return law_link_torque(self.law_params, state.quad_pos, state.quad_vel, state.load_pos, state.load_vel,
+        return self.kernels.link_torque(self.law_params, state.quad_pos, state.quad_vel, state.load_pos, state.load_vel,
                                state.thrust_dir, ref.link_dir, thrust_acc, force3,
                                dist_est if isinstance(dist_est, tuple) else ZERO)
