@@ -63,9 +63,10 @@ def nominal_truth(mission: Mission) -> Truth:
     )
 
 
-def truth_simulator(mission: Mission, truth: Truth, seed: int) -> SimulatedVehicle:
+def truth_simulator(mission: Mission, truth: Truth, seed: int, fast: bool = False) -> SimulatedVehicle:
     """The built-in simulator of ``mission`` flying in ``truth``, its turbulence seeded with
-    ``seed``: the objects' pads (the surfaces they rest on) move with the objects."""
+    ``seed``: the objects' pads (the surfaces they rest on) move with the objects (``fast``: its
+    held steps compiled)."""
     world = replace(
         sim_world(mission),
         objects=truth.objects,
@@ -78,7 +79,7 @@ def truth_simulator(mission: Mission, truth: Truth, seed: int) -> SimulatedVehic
         dynamics=truth.dynamics,
     )
     initial = mission_initial_state(mission, truth.start_offset, truth.start_heading)
-    return mission_simulator(simulated, seed, world=world, initial=initial)
+    return mission_simulator(simulated, seed, world=world, initial=initial, fast=fast)
 
 
 Apply = Callable[[Truth, float, "str | None"], Truth]

@@ -8,20 +8,22 @@ from dataclasses import dataclass
 from typing import Any
 
 from aeromanip.controller.compensation import CompensationParams, Compensator, VehicleResponse
-from aeromanip.controller.decoupled import DecoupledController, dist_est_along_thrust, dist_est_force
+from aeromanip.controller.decoupled import PLAIN_LAW, DecoupledController, dist_est_along_thrust, dist_est_force
 from aeromanip.controller.velocity_bias import VelocityBiasObserver
 from aeromanip.mission.events import EventSink, MissionEvent
 from aeromanip.mission.executor import MissionExecutor, MissionProgress
+from aeromanip.mission.fast_compile import fast_path
 from aeromanip.mission.loop import LoopHooks, LoopRun, LoopTiming, TickRecorder, run_loop
 from aeromanip.mission.mission_model import Mission
 from aeromanip.mission.sim_setup import mission_simulator
 from aeromanip.vehicles.vehicle import Vehicle
 
 
-def mission_controller(mission: Mission) -> DecoupledController:
+def mission_controller(mission: Mission, fast: bool = False) -> DecoupledController:
     """The controller with the empty gripper's parameters (the link law only with an actuated
-    joint)."""
-    return DecoupledController(mission.vehicle.to_params(0.0), mission.gains(), link_control=not mission.vehicle.locked)
+    joint); ``fast``: the law compiled (``mission/fast_compile.py``, the same results)."""
+    return DecoupledController(mission.vehicle.to_params(0.0), mission.gains(), link_control=not mission.vehicle.locked,
+                               kernels=fast_path().law if fast else PLAIN_LAW)
 
 
 def mission_compensation(mission: Mission, response: VehicleResponse | None = None) -> CompensationParams:
@@ -61,6 +63,7 @@ def run_mission(
     backend: str = "sim",
     lift_check: bool | None = None,
     compensation: CompensationParams | None = None,
+    fast: bool = False,
 ) -> MissionResult:
     """Fly ``mission`` on ``vehicle`` (default: the built-in simulator seeded with ``seed``) until
     it lands or aborts.
@@ -69,9 +72,10 @@ def run_mission(
     check (a MAVLink flight's failsafes: a reason ends the run at once, aborted) and pacing;
     ``lift_check``: confirm each grasp by lifting (default: as ``profile.grasp_confirmation`` and
     the vehicle say, :func:`confirms_by_lifting`); ``compensation``: the compensation stage
-    (default: the mission's, :func:`mission_compensation`)."""
+    (default: the mission's, :func:`mission_compensation`); ``fast``: the compiled fast path for
+    the law and (for the default simulator) its held steps, with the same results."""
     if vehicle is None:
-        vehicle = mission_simulator(mission, seed)
+        vehicle = mission_simulator(mission, seed, fast=fast)
     if lift_check is None:
         lift_check = confirms_by_lifting(mission, vehicle)
     seen: list[MissionEvent] = []
@@ -81,7 +85,7 @@ def run_mission(
         if events is not None:
             events(event)
 
-    executor = MissionExecutor(mission, mission_controller(mission), vehicle.time, emit, lift_check=lift_check,
+    executor = MissionExecutor(mission, mission_controller(mission, fast), vehicle.time, emit, lift_check=lift_check,
                                gripper_reports_state=vehicle.reports_gripper_state)
     timing = LoopTiming(mission.control.rate_hz, mission.control.torque_rate_hz)
     params = compensation if compensation is not None else mission_compensation(mission)

@@ -11,6 +11,7 @@ from typing import Any
 
 from aeromanip.controller.compensation import Compensator
 from aeromanip.controller.decoupled import (
+    PLAIN_LAW,
     ControlOutput,
     DecoupledController,
     dist_est_along_thrust,
@@ -20,6 +21,7 @@ from aeromanip.controller.references import Reference
 from aeromanip.controller.types import Command, DistEst, RefSample, VehicleState
 from aeromanip.controller.vec3 import Vec3, axpy, dot, norm, sub
 from aeromanip.mission.events import EventSink, MassSwitched, MissionEvent, no_events
+from aeromanip.mission.fast_compile import fast_path
 from aeromanip.mission.loop import LoopTiming, TickRecorder, run_loop
 from aeromanip.mission.metrics import settling_time
 from aeromanip.mission.scenario import Scenario
@@ -99,9 +101,9 @@ class ScenarioScript:
     ``set_load_mass`` action, the controller's at once) and its duration, counted in control
     ticks so that the last tick falls exactly on it."""
 
-    def __init__(self, sc: Scenario, emit: EventSink = no_events) -> None:
+    def __init__(self, sc: Scenario, emit: EventSink = no_events, fast: bool = False) -> None:
         self.scenario = sc
-        self.controller = DecoupledController(sc.vehicle, sc.gains)
+        self.controller = DecoupledController(sc.vehicle, sc.gains, kernels=fast_path().law if fast else PLAIN_LAW)
         self._emit = emit
         self._events = list(sc.events)
         assert sc.control_rate is not None
@@ -138,10 +140,13 @@ class ScenarioScript:
         self.done = True
 
 
-def run_scenario(sc: Scenario, recorder: TickRecorder | None = None, events: EventSink = no_events) -> ScenarioResult:
+def run_scenario(sc: Scenario, recorder: TickRecorder | None = None, events: EventSink = no_events,
+                 fast: bool = False) -> ScenarioResult:
     """Simulate ``sc`` and return its spec-§13 summary and a trace; ``recorder`` gets every tick,
-    ``events`` the load-mass switches."""
-    sim = scenario_simulator(sc)
+    ``events`` the load-mass switches; ``fast``: the compiled fast path for the law and the held
+    steps of a sampled loop (the same results; the continuous loop stays plain)."""
+    sampled = sc.control_rate is not None
+    sim = scenario_simulator(sc, fast=fast and sampled)
     trace = Trace(sc.vehicle.link_length, sim.true_state)
     if sc.control_rate is None:
         _run_continuous(sc, sim, TickTee(trace, recorder), events)
@@ -149,8 +154,8 @@ def run_scenario(sc: Scenario, recorder: TickRecorder | None = None, events: Eve
         timing = LoopTiming(sc.control_rate, sc.torque_rate)
         stage = None if sc.compensation is None else Compensator(sc.compensation, timing.period,
                                                                  timing.period / timing.sub_ticks)
-        run_loop(ScenarioScript(sc, events), sim, timing, estimator=sc.estimator, recorder=TickTee(trace, recorder),
-                 record_final=True, compensator=stage)
+        run_loop(ScenarioScript(sc, events, fast), sim, timing, estimator=sc.estimator,
+                 recorder=TickTee(trace, recorder), record_final=True, compensator=stage)
     return ScenarioResult(summarize(trace, sc.disturbance, sim), trace)
 
 

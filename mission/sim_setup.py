@@ -7,6 +7,7 @@ from __future__ import annotations
 from aeromanip.controller.heading import attitude_from
 from aeromanip.controller.types import VehicleState
 from aeromanip.controller.vec3 import E3, ZERO, Vec3, add, axpy, cross, scale
+from aeromanip.mission.fast_compile import fast_path
 from aeromanip.mission.mission_model import PAD_RADIUS, Mission
 from aeromanip.mission.scenario import Scenario
 from aeromanip.vehicles.limits import CommandLimits
@@ -54,12 +55,14 @@ def mission_simulator(
     turbulence: bool = True,
     external_force: ExternalForce | None = None,
     initial: VehicleState | None = None,
+    fast: bool = False,
 ) -> SimulatedVehicle:
     """The built-in simulator configured by the mission's ``simulator`` section: resting on its
     stand at home, the mission's world (or ``world``), its thrust disturbance and actuator limits,
     the ground turbulence (unless ``turbulence`` is False, or an ``external_force`` replaces it)
     seeded with ``seed`` (default: the mission's), stepped at ``physics_step`` (default: the
-    mission's), starting from ``initial`` (default: :func:`mission_initial_state`)."""
+    mission's), starting from ``initial`` (default: :func:`mission_initial_state`); ``fast``: its
+    held steps compiled (``mission/fast_compile.py``, the same results)."""
     sim = mission.simulator
     world = world if world is not None else sim_world(mission)
     step = sim.physics_step if physics_step is None else physics_step
@@ -79,6 +82,7 @@ def mission_simulator(
         limits=command_limits(mission),
         dynamics=mission.dynamics,
         seed=sim.seed if seed is None else seed,
+        step_kernel=fast_path().held_steps if fast else None,
     )
 
 
@@ -97,9 +101,10 @@ def scenario_initial_state(sc: Scenario) -> VehicleState:
     )
 
 
-def scenario_simulator(sc: Scenario) -> SimulatedVehicle:
+def scenario_simulator(sc: Scenario, fast: bool = False) -> SimulatedVehicle:
     """The simulator of a scenario: free flight from its initial state, its true vehicle and
-    thrust disturbance, stepped at the continuous step or the physics step."""
+    thrust disturbance, stepped at the continuous step or the physics step (``fast``: its held
+    steps compiled)."""
     step = sc.continuous_step if sc.control_rate is None else sc.physics_step
     return SimulatedVehicle(PlantParams(sc.vehicle, sc.disturbance), scenario_initial_state(sc), step,
-                            dynamics=sc.dynamics)
+                            dynamics=sc.dynamics, step_kernel=fast_path().held_steps if fast else None)

@@ -1,0 +1,134 @@
+"""The compiled fast path: the simulator's held plant steps and the control law compiled with
+numba from the very functions the plain-Python path runs (nothing is written twice).
+
+:func:`compile_functions` takes plain functions on floats, tuples and NamedTuples
+(``vehicles/plant.py``, ``vehicles/simulator.py``'s :func:`~aeromanip.vehicles.simulator.held_steps`,
+the controller's law functions) and returns them compiled, each seeing the compiled versions of
+the others by their names, so that a compiled function calls compiled code all the way down while
+the modules themselves stay plain Python (the controller imports nothing of numba).
+
+Compiled code is cached on disk (numba's cache: next to the sources, or in the user's cache
+directory where the package is read-only), so the compile cost is paid once per installation;
+the cache of every compiled function is keyed on all the source files compiled together, so an
+edit to a callee in another module recompiles its callers too (numba alone keys a function only on
+its own file).
+
+The compiled functions compute the same IEEE operations in the same order as Python (numba's
+``fastmath`` is off, ``error_model="python"``), and the math functions (``sqrt``, ``exp``, ``pow``)
+of the same C library, so the compiled path's results are bit-identical with the plain path's;
+the tests check it on Fig. 2 and on the shipped missions.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import types
+from collections.abc import Callable, Iterable
+from functools import cache
+from typing import Any, NamedTuple
+
+from aeromanip.controller import bounded_di, cm_law, decoupled, estimator, heading, link_law, transforms, vec3
+from aeromanip.controller.decoupled import LawKernels
+from aeromanip.vehicles import plant, sim_world, simulator, turbulence
+from aeromanip.vehicles.simulator import HeldStepper
+
+
+class FastPathUnavailableError(RuntimeError):
+    """numba is not installed (a dependency of the package; absent only where no numba wheel exists)."""
+
+
+def numba_available() -> bool:
+    """Whether numba can be imported."""
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _source_stamp(functions: Iterable[Callable[..., Any]]) -> str:
+    """One stamp of every source file the functions come from (path, modification time, size)."""
+    h = hashlib.sha256()
+    for path in sorted({f.__code__.co_filename for f in functions}):
+        st = os.stat(path)
+        h.update(f"{path}\0{st.st_mtime_ns}\0{st.st_size}\0".encode())
+    return h.hexdigest()
+
+
+def _key_cache_on(dispatcher: Any, stamp: str) -> None:
+    """Make ``dispatcher``'s on-disk cache valid only for the sources of ``stamp`` (numba's
+    locator compares the stamp it stored with the one it computes now)."""
+    locator = getattr(getattr(getattr(dispatcher, "_cache", None), "_impl", None), "_locator", None)
+    if locator is not None and hasattr(locator, "get_source_stamp"):
+        locator.get_source_stamp = lambda: stamp
+
+
+def compile_functions(functions: Iterable[Callable[..., Any]]) -> dict[str, Any]:
+    """The functions compiled (numba ``njit``, cached on disk), by name. Each one's globals are a
+    copy of its module's in which the names of the other given functions are their compiled
+    versions; the originals are untouched. Compilation is lazy: on a function's first call."""
+    try:
+        import numba
+    except ImportError as exc:
+        raise FastPathUnavailableError("the compiled fast path needs numba: install numba (pip install numba)") from exc
+    funcs = list(functions)
+    stamp = _source_stamp(funcs)
+    namespaces: dict[int, dict[str, Any]] = {}
+    compiled: dict[str, Any] = {}
+    for fn in funcs:
+        if fn.__name__ in compiled:
+            raise ValueError(f"compile_functions: two functions named {fn.__name__!r}")
+        ns = namespaces.setdefault(id(fn.__globals__), dict(fn.__globals__))
+        copy = types.FunctionType(fn.__code__, ns, fn.__name__, fn.__defaults__, fn.__closure__)
+        copy.__qualname__, copy.__module__, copy.__doc__ = fn.__qualname__, fn.__module__, fn.__doc__
+        dispatcher = numba.njit(cache=True, error_model="python")(copy)
+        _key_cache_on(dispatcher, stamp)
+        compiled[fn.__name__] = dispatcher
+    for ns in namespaces.values():
+        for name, dispatcher in compiled.items():
+            if name in ns:
+                ns[name] = dispatcher
+    return compiled
+
+
+PLANT_FUNCTIONS = (
+    vec3.add, vec3.sub, vec3.scale, vec3.axpy, vec3.dot, vec3.cross, vec3.norm, vec3.normalized, vec3.perp,
+    vec3.column, vec3.orthonormalized,
+    plant.plant_rhs, plant.plant_step, plant.locked_rhs, plant.locked_step, plant.stage21, plant.rk4_sum21,
+    plant.stage15, plant.rk4_sum15, plant.full_to_locked, plant.locked_to_full, plant.constraint_drift,
+    plant.projected_onto_constraints,
+    sim_world.highest_surface, turbulence.gust_step, turbulence.gust_force,
+    simulator.state_is_finite, simulator.drift_breaks_down, simulator.needs_projection, simulator.lifts_off,
+    simulator.held_steps,
+)
+"""What the held plant steps run: the simulator's inner loop and everything it calls."""
+
+LAW_FUNCTIONS = (
+    vec3.matvec, vec3.matTvec,
+    transforms.cm_reference_of, transforms.cm_pos_vel_of, transforms.plant_to_decoupled_of,
+    transforms.link_torque_from_acc_of,
+    bounded_di.shaping, bounded_di.shaping_integral, bounded_di._saturated_di_axis, bounded_di.saturated_di,
+    cm_law.cm_law_from_di, cm_law.quad_rate_for_acc_rate, link_law.link_law,
+    estimator.projection_level, estimator.project_kkk, estimator.project_smooth, estimator.ball_projection_level,
+    estimator.project_kkk_ball, estimator.project_smooth_ball, heading.wrap_angle, heading.heading_of,
+    heading.with_heading_rate,
+    decoupled.law_coords, decoupled._laws, decoupled._law_output, decoupled.law_thrust, decoupled.law_force3,
+    decoupled.law_link_torque, decoupled.evaluate_thrust, decoupled.evaluate_force3,
+)
+"""The control law of spec §9 (both disturbance models) and everything it calls."""
+
+
+class FastPath(NamedTuple):
+    """The compiled kernels: the simulator's ``step_kernel`` and the controller's ``kernels``."""
+
+    held_steps: HeldStepper
+    law: LawKernels
+
+
+@cache
+def fast_path() -> FastPath:
+    """The compiled kernels (compiled once per process, loaded from the disk cache when there)."""
+    compiled = compile_functions(PLANT_FUNCTIONS + LAW_FUNCTIONS)
+    return FastPath(compiled["held_steps"], LawKernels(compiled["evaluate_thrust"], compiled["evaluate_force3"],
+                                                       compiled["law_link_torque"]))
