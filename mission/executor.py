@@ -41,7 +41,7 @@ from aeromanip.mission.events import (
     Released,
 )
 from aeromanip.mission.mission_model import FENCE_TOLERANCE, Mission, ObjectSpec, box_contains
-from aeromanip.mission.phase_reference import FixedDirection, Phase, PhaseReference
+from aeromanip.mission.phase_reference import FixedDirection, Phase, PhaseReference, PhaseSampler
 from aeromanip.mission.trajectory import DirectionBlend, Segment, segment_duration
 from aeromanip.vehicles.vehicle import GRASP, LAND, RELEASE, ActionKind, ActionOutcome, VehicleAction
 
@@ -200,8 +200,12 @@ class MissionExecutor:
     :attr:`controller` for the tick."""
 
     def __init__(self, mission: Mission, controller: DecoupledController, t0: float, emit: EventSink,
-                 lift_check: bool = False, gripper_reports_state: bool = True) -> None:
+                 lift_check: bool = False, gripper_reports_state: bool = True,
+                 phase_sampler: PhaseSampler | None = None) -> None:
         self.mission = mission
+        self._sampler = phase_sampler
+        """What samples the phases' references (:func:`~aeromanip.mission.phase_reference.phase_sample`,
+        plain when None, or compiled)."""
         self.lift_check = lift_check
         self.gripper_reports_state = gripper_reports_state
         """Whether a grasp's outcome says the gripper has closed (else only that it accepted)."""
@@ -231,7 +235,7 @@ class MissionExecutor:
         self._phase_started = t0
         first = next(self._script)
         assert isinstance(first, Phase)
-        self.reference = PhaseReference(first, t0, mission.world.home_heading)
+        self.reference = PhaseReference(first, t0, mission.world.home_heading, phase_sampler)
         self._begin(first, t0)
 
     def emit(self, t: float, phase: str | None, task: int | None, payload: Payload) -> None:
@@ -417,7 +421,7 @@ class MissionExecutor:
         if isinstance(step, VehicleAction):
             self._waiting = step
             return step
-        self.reference = PhaseReference(step, t, self.mission.world.home_heading)
+        self.reference = PhaseReference(step, t, self.mission.world.home_heading, self._sampler)
         self._begin(step, t)
         return None
 

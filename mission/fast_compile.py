@@ -30,6 +30,8 @@ from typing import Any, NamedTuple
 
 from aeromanip.controller import bounded_di, cm_law, decoupled, estimator, heading, link_law, transforms, vec3
 from aeromanip.controller.decoupled import LawKernels
+from aeromanip.mission import phase_reference, trajectory
+from aeromanip.mission.phase_reference import PhaseSampler
 from aeromanip.vehicles import plant, sim_world, simulator, turbulence
 from aeromanip.vehicles.simulator import HeldStepper
 
@@ -57,11 +59,13 @@ def _source_stamp(functions: Iterable[Callable[..., Any]]) -> str:
 
 
 def _key_cache_on(dispatcher: Any, stamp: str) -> None:
-    """Make ``dispatcher``'s on-disk cache valid only for the sources of ``stamp`` (numba's
-    locator compares the stamp it stored with the one it computes now)."""
-    locator = getattr(getattr(getattr(dispatcher, "_cache", None), "_impl", None), "_locator", None)
-    if locator is not None and hasattr(locator, "get_source_stamp"):
-        locator.get_source_stamp = lambda: stamp
+    """Make ``dispatcher``'s on-disk cache valid only for the sources of ``stamp``: numba keeps
+    the stamp of the function's own file in the cache's index and drops entries whose stamp
+    differs (its cache internals, present in every numba >= 0.60; without them, numba's own
+    per-file stamp stays)."""
+    cache_file = getattr(getattr(dispatcher, "_cache", None), "_cache_file", None)
+    if cache_file is not None and hasattr(cache_file, "_source_stamp"):
+        cache_file._source_stamp = stamp
 
 
 def compile_functions(functions: Iterable[Callable[..., Any]]) -> dict[str, Any]:
@@ -118,17 +122,26 @@ LAW_FUNCTIONS = (
 )
 """The control law of spec §9 (both disturbance models) and everything it calls."""
 
+REFERENCE_FUNCTIONS = (
+    trajectory.septic, trajectory.segment_derivatives, trajectory.blend_derivatives, trajectory.warp_derivs,
+    phase_reference.phase_sample,
+)
+"""A mission phase's reference at a time warp's state (the warp itself stays in Python)."""
+
 
 class FastPath(NamedTuple):
-    """The compiled kernels: the simulator's ``step_kernel`` and the controller's ``kernels``."""
+    """The compiled kernels: the simulator's ``step_kernel``, the controller's ``kernels`` and the
+    mission executor's ``phase_sampler``."""
 
     held_steps: HeldStepper
     law: LawKernels
+    phase_sample: PhaseSampler
 
 
 @cache
 def fast_path() -> FastPath:
     """The compiled kernels (compiled once per process, loaded from the disk cache when there)."""
-    compiled = compile_functions(PLANT_FUNCTIONS + LAW_FUNCTIONS)
-    return FastPath(compiled["held_steps"], LawKernels(compiled["evaluate_thrust"], compiled["evaluate_force3"],
-                                                       compiled["law_link_torque"]))
+    compiled = compile_functions(PLANT_FUNCTIONS + LAW_FUNCTIONS + REFERENCE_FUNCTIONS)
+    return FastPath(compiled["held_steps"],
+                    LawKernels(compiled["evaluate_thrust"], compiled["evaluate_force3"], compiled["law_link_torque"]),
+                    compiled["phase_sample"])

@@ -3,6 +3,7 @@ phase's progress ``sigma``, composed with the phase's :class:`mission.trajectory
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -53,13 +54,19 @@ class Phase:
         return self.dir_path.end if isinstance(self.dir_path, DirectionBlend) else self.dir_path.direction
 
 
-class PhaseReference:
-    """Implements :class:`controller.references.Reference` for the current phase."""
+PhaseSampler = Callable[[Vec3, Vec3, float, bool, Vec3, Vec3, float, WarpState], tuple[Derivs, Derivs]]
+""":func:`phase_sample`, plain or compiled (``mission/fast_compile.py``)."""
 
-    def __init__(self, phase: Phase, start_time: float, heading: float) -> None:
+
+class PhaseReference:
+    """Implements :class:`controller.references.Reference` for the current phase; ``sampler``:
+    :func:`phase_sample` (None) or the same function compiled."""
+
+    def __init__(self, phase: Phase, start_time: float, heading: float, sampler: PhaseSampler | None = None) -> None:
         self.phase = phase
         self.warp = TimeWarp(start_time)
         self.heading = heading
+        self._sample: PhaseSampler = phase_sample if sampler is None else sampler
 
     def progress(self, t: float) -> float:
         """sigma(t), the phase's progress in nominal seconds."""
@@ -72,7 +79,7 @@ class PhaseReference:
             blend, start, duration = True, dp.start, dp.duration
         else:
             blend, start, duration = False, dp.direction, 0.0
-        pos, direction = phase_sample(seg.start, seg.end, seg.duration, blend, start, ph.end_dir, duration,
+        pos, direction = self._sample(seg.start, seg.end, seg.duration, blend, start, ph.end_dir, duration,
                                       self.warp.sample(t))
         return RefSample(pos, direction, self.heading)
 

@@ -86,7 +86,8 @@ def run_mission(
             events(event)
 
     executor = MissionExecutor(mission, mission_controller(mission, fast), vehicle.time, emit, lift_check=lift_check,
-                               gripper_reports_state=vehicle.reports_gripper_state)
+                               gripper_reports_state=vehicle.reports_gripper_state,
+                               phase_sampler=fast_path().phase_sample if fast else None)
     timing = LoopTiming(mission.control.rate_hz, mission.control.torque_rate_hz)
     params = compensation if compensation is not None else mission_compensation(mission)
     run = run_loop(executor, vehicle, timing, recorder=recorder, hooks=hooks,

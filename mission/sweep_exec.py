@@ -52,6 +52,7 @@ def run_sweep(
     source_file: str | None = None,
     on_outcome: OutcomeSink | None = None,
     run: RunFunction = run_one,
+    fast: bool = True,
 ) -> SweepResult:
     """Fly runs 0 .. ``runs``-1 (default: the spec's) of ``spec`` for ``mission``.
 
@@ -59,12 +60,13 @@ def run_sweep(
     a Dask distributed scheduler to run on instead; max_wall: stop after this many seconds with
     the runs finished by then; log_dir: keep each run's MCAP log there, with ``source_file``
     (the mission file) attached; on_outcome: gets each outcome as it arrives; run: the function
-    that flies one run.
+    that flies one run; fast: the compiled fast path (else the plain one; the outcomes are the
+    same).
     """
     n = spec.runs if runs is None else runs
     wall0 = time.perf_counter()
     deadline = time.time() + max_wall if max_wall is not None else None
-    tasks = [RunTask(mission, spec, k, log_dir, source_file, deadline) for k in range(n)]
+    tasks = [RunTask(mission, spec, k, log_dir, source_file, deadline, fast) for k in range(n)]
     sink = on_outcome if on_outcome is not None else _ignore
     if cluster is not None:
         outcomes, used = _on_cluster(cluster, tasks, deadline, sink, run)

@@ -50,9 +50,10 @@ def sweep_case(mission: Mission, spec: SweepSpec, index: int) -> RunCase:
     return RunCase(index, simulator_seed(spec.seed, index), values, truth)
 
 
-def case_simulator(mission: Mission, case: RunCase) -> SimulatedVehicle:
-    """The built-in simulator of ``mission`` flying ``case``'s true world with its seed."""
-    return truth_simulator(mission, case.truth, case.sim_seed)
+def case_simulator(mission: Mission, case: RunCase, fast: bool = False) -> SimulatedVehicle:
+    """The built-in simulator of ``mission`` flying ``case``'s true world with its seed (``fast``:
+    its held steps compiled)."""
+    return truth_simulator(mission, case.truth, case.sim_seed, fast)
 
 
 def log_name(index: int) -> str:
@@ -64,7 +65,9 @@ def log_name(index: int) -> str:
 class RunTask:
     """What :func:`run_one` needs: the mission, the sweep, the run's index; log_dir: keep the run's
     MCAP log there (None: no log), with ``source_file`` (the mission file) attached; deadline:
-    the wall-clock time (``time.time()``) at which a run still under way is cut (None: none)."""
+    the wall-clock time (``time.time()``) at which a run still under way is cut (None: none);
+    fast: fly the compiled fast path (``mission/fast_compile.py``; the same outcome as the plain
+    path, which is the reference)."""
 
     mission: Mission
     spec: SweepSpec
@@ -72,6 +75,7 @@ class RunTask:
     log_dir: str | None = None
     source_file: str | None = None
     deadline: float | None = None
+    fast: bool = True
 
 
 @dataclass(frozen=True)
@@ -132,7 +136,7 @@ def run_one(task: RunTask) -> RunOutcome:
     """Fly run ``task.index`` of the sweep and return its outcome."""
     wall0 = time.perf_counter()
     mission, case = task.mission, sweep_case(task.mission, task.spec, task.index)
-    vehicle = case_simulator(mission, case)
+    vehicle = case_simulator(mission, case, task.fast)
     deadline = _Deadline(task.deadline) if task.deadline is not None else None
     hooks = LoopHooks(stop_check=deadline) if deadline is not None else None
     log = None
@@ -145,7 +149,7 @@ def run_one(task: RunTask) -> RunOutcome:
         )
     try:
         result = run_mission(mission, vehicle, seed=case.sim_seed, recorder=log,
-                             events=log.on_event if log is not None else None, hooks=hooks)
+                             events=log.on_event if log is not None else None, hooks=hooks, fast=task.fast)
     except SimulationDivergedError as exc:
         if log is not None:
             log.close(None)

@@ -45,6 +45,8 @@ def add_sweep_parser(sub: Any) -> None:
     p.add_argument("--junit", metavar="FILE", help="write JUnit XML: one test case per run")
     p.add_argument("--plot", metavar="DIR", help="write PNGs: placement error, success against each parameter")
     p.add_argument("--log-dir", metavar="DIR", help="keep every run's MCAP log in DIR (default: no logs)")
+    p.add_argument("--plain", action="store_true",
+                   help="fly the plain-Python path (the reference) instead of the compiled one (the same outcomes)")
     p.set_defaults(func=cmd_sweep)
 
 
@@ -135,7 +137,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     progress = SweepProgress(runs)
     try:
         result = run_sweep(mission, spec, runs=runs, workers=args.workers, cluster=args.cluster,
-                           max_wall=args.max_wall, log_dir=args.log_dir, source_file=str(path), on_outcome=progress)
+                           max_wall=args.max_wall, log_dir=args.log_dir, source_file=str(path), on_outcome=progress,
+                           fast=not args.plain)
     finally:
         progress.finish()
     command_for = repro_command(args)
