@@ -33,7 +33,7 @@ from aeromanip.vehicles.plant import list_to_state, plant_rhs, state_to_list
 from scipy.integrate import solve_ivp
 
 
-def _median_time(fn: Any, repeats: int, number: int) -> float:
+def median_time(fn: Any, repeats: int, number: int) -> float:
     """Median over ``repeats`` of the mean wall time of one call of ``fn`` [s]."""
     out = []
     for _ in range(repeats):
@@ -82,7 +82,7 @@ def compensated_call_times(repeats: int = 5, number: int = 500) -> tuple[float, 
         pred = stage.predict(memory, state, t + sub, ctrl.vehicle, False, est, stage.torque_offset(sub))
         ctrl.evaluate(pred.state, sc.reference.sample(pred.t_law), est)
 
-    return _median_time(control_call, repeats, number), _median_time(torque_call, repeats, number)
+    return median_time(control_call, repeats, number), median_time(torque_call, repeats, number)
 
 
 def baseline_run(sc: Scenario, max_step: float = float("inf")) -> float:
@@ -172,8 +172,8 @@ def run_bench(repeats: int = 3, baseline_repeats: int = 1) -> dict[str, float]:
     sim.advance(1.3)
     state = sim.state()
     rs = sc.reference.sample(1.3)
-    call_s = _median_time(lambda: ctrl.evaluate(state, rs, 0.05), max(5, repeats), 2000)
-    step_s = _median_time(lambda: sim.advance(0.001), max(5, repeats), 2000)
+    call_s = median_time(lambda: ctrl.evaluate(state, rs, 0.05), max(5, repeats), 2000)
+    step_s = median_time(lambda: sim.advance(0.001), max(5, repeats), 2000)
     comp_call_s, comp_torque_s = compensated_call_times(max(5, repeats))
     walls = []
     for _ in range(repeats):

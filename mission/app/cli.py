@@ -22,6 +22,7 @@ from aeromanip.mission.app.arguments import default_log_path, mission_argument
 from aeromanip.mission.app.bench import run_bench
 from aeromanip.mission.app.compensate import identified_compensation
 from aeromanip.mission.app.console import ProgressPrinter, print_mission_summary, print_table, write_json
+from aeromanip.mission.app.fast_bench import cold_sweep_bench, fast_path_bench
 from aeromanip.mission.app.mavlink_cli import add_mavlink_arguments, add_sim_vehicle_parser, mavlink_run_from_args
 from aeromanip.mission.app.replay import add_replay_parser
 from aeromanip.mission.app.sitl_bridge import add_sitl_bridge_parser
@@ -138,8 +139,17 @@ def cmd_bench(args: argparse.Namespace) -> int:
     """``aeromanip bench``: the benchmark figures (medians)."""
     if args.repeats < 1:
         raise UserError(f"--repeats: expected a positive integer, got {args.repeats}")
-    print(f"benchmark: medians over {args.repeats} runs (baseline: {args.baseline_repeats})", flush=True)
-    result = run_bench(args.repeats, args.baseline_repeats)
+    if args.sweep_runs is not None and args.sweep_runs < 1:
+        raise UserError(f"--sweep-runs: expected a positive integer, got {args.sweep_runs}")
+    result: dict[str, float] = {}
+    if not args.fast_only:
+        print(f"benchmark: medians over {args.repeats} runs (baseline: {args.baseline_repeats})", flush=True)
+        result.update(run_bench(args.repeats, args.baseline_repeats))
+    print(f"fast path: medians over {max(5, args.repeats)} runs", flush=True)
+    result.update(fast_path_bench(args.repeats))
+    if args.sweep_runs is not None:
+        print(f"sweep: {args.sweep_runs} runs of {args.sweep_example}, seeds only, cold compile cache", flush=True)
+        result.update(cold_sweep_bench(args.sweep_example, args.sweep_runs))
     print_table(result)
     if args.json:
         write_json(args.json, result)
@@ -327,6 +337,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", metavar="PATH", help="write the figures as JSON")
     p.add_argument("--repeats", type=int, default=3, help="runs of the Fig. 2 benchmark (default 3)")
     p.add_argument("--baseline-repeats", type=int, default=1, help="runs of the solve_ivp baselines (default 1)")
+    p.add_argument("--fast-only", action="store_true",
+                   help="only the compiled fast path's figures beside the plain path's (no baselines, no logs)")
+    p.add_argument("--sweep-runs", type=int, metavar="N",
+                   help="also time `aeromanip sweep --example EXAMPLE --runs N` from a cold compile cache "
+                        "(wall time, runs/min, vehicle-steps/s)")
+    p.add_argument("--sweep-example", default="pick-and-place", metavar="NAME",
+                   help="the shipped mission of --sweep-runs (default pick-and-place)")
     p.set_defaults(func=cmd_bench)
     return parser
 
