@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -85,7 +86,9 @@ def cold_sweep_bench(example: str, runs: int, workers: int | None = None, plain:
     """``aeromanip sweep --example EXAMPLE --runs RUNS`` (seeds only, no logs) in a fresh process
     with an empty compile cache: its wall time from the command's start (imports, workers,
     compilation and runs), the sweep's own wall time, runs per minute and vehicle-steps per
-    second over all workers."""
+    second over all workers; and the CPU time of the command and its workers, which says what
+    the wall time would be on otherwise idle cores (``cpu_s / workers``) when the machine is
+    shared."""
     mission = load_example(example)
     step = mission.simulator.physics_step
     with tempfile.TemporaryDirectory() as tmp:
@@ -97,9 +100,10 @@ def cold_sweep_bench(example: str, runs: int, workers: int | None = None, plain:
         if plain:
             cmd.append("--plain")
         env = {**os.environ, "NUMBA_CACHE_DIR": str(Path(tmp) / "numba-cache")}
-        t0 = time.perf_counter()
+        t0, before = time.perf_counter(), resource.getrusage(resource.RUSAGE_CHILDREN)
         done = subprocess.run(cmd, env=env, capture_output=True, text=True)
-        wall = time.perf_counter() - t0
+        wall, after = time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
         if done.returncode not in (0, 1):
             raise UserError(f"bench: the sweep failed: {done.stderr.strip().splitlines()[-1:]}")
         data = json.loads(report.read_text())
@@ -113,4 +117,7 @@ def cold_sweep_bench(example: str, runs: int, workers: int | None = None, plain:
         f"{tag}_sweep_runs_per_min": 60.0 * data["runs"] / wall,
         f"{tag}_sweep_vehicle_steps_per_s": vehicle_steps / float(data["wall_time_s"]),
         f"{tag}_sweep_success_rate": float(data["success_rate"]),
+        f"{tag}_sweep_cpu_s": cpu,
+        f"{tag}_sweep_idle_cores_wall_s": cpu / float(data["workers"]),
+        f"{tag}_sweep_load_average_1min": os.getloadavg()[0],
     }
