@@ -104,7 +104,7 @@ PLANT_FUNCTIONS = (
     plant.projected_onto_constraints,
     sim_world.highest_surface, turbulence.gust_step, turbulence.gust_force,
     simulator.state_is_finite, simulator.drift_breaks_down, simulator.needs_projection, simulator.lifts_off,
-    simulator.held_steps,
+    simulator.checked_step, simulator.held_steps,
 )
 """What the held plant steps run: the simulator's inner loop and everything it calls."""
 

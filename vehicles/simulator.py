@@ -164,6 +164,28 @@ class HeldStepper(Protocol):
     ) -> HeldSteps: ...
 
 
+def checked_step(
+    s: State, steps: int, quad_mass: float, load_mass: float, link_length: float, max_drift: float,
+    max_velocity_drift: float,
+) -> tuple[State, int, float, float, float]:
+    """The checks after physics step ``steps``: the state finite (else :data:`HELD_NOT_FINITE`),
+    its drift from the constraint set no breakdown (else :data:`HELD_DRIFTED`), the largest drifts
+    updated and the state re-projected when due. Returns (state, status, drift, max_drift,
+    max_velocity_drift); the status is :data:`HELD_DONE` when the step is fine."""
+    if not state_is_finite(s):
+        return s, HELD_NOT_FINITE, 0.0, max_drift, max_velocity_drift
+    d, dv = constraint_drift(s, link_length)
+    if drift_breaks_down(d, link_length):
+        return s, HELD_DRIFTED, d, max_drift, max_velocity_drift
+    if d > max_drift:
+        max_drift = d
+    if dv > max_velocity_drift:
+        max_velocity_drift = dv
+    if needs_projection(d, dv, steps):
+        s = projected_onto_constraints(s, quad_mass, load_mass, link_length)
+    return s, HELD_DONE, d, max_drift, max_velocity_drift
+
+
 def held_steps(
     s: State, n: int, h: float, steps: int, resting: bool, total_thrust: float, quad_rate: Vec3, link_torque: Vec3,
     quad_mass: float, load_mass: float, link_length: float, gravity: float, locked: bool,
@@ -204,17 +226,10 @@ def held_steps(
         else:
             s = plant_step(s, h, total_thrust, quad_rate, link_torque, quad_mass, load_mass, gravity, None)
         steps += 1
-        if not state_is_finite(s):
-            return HeldSteps(s, steps, resting, gust, noise_index, max_drift, max_velocity_drift, HELD_NOT_FINITE, 0.0)
-        d, dv = constraint_drift(s, link_length)
-        if drift_breaks_down(d, link_length):
-            return HeldSteps(s, steps, resting, gust, noise_index, max_drift, max_velocity_drift, HELD_DRIFTED, d)
-        if d > max_drift:
-            max_drift = d
-        if dv > max_velocity_drift:
-            max_velocity_drift = dv
-        if needs_projection(d, dv, steps):
-            s = projected_onto_constraints(s, quad_mass, load_mass, link_length)
+        s, status, d, max_drift, max_velocity_drift = checked_step(s, steps, quad_mass, load_mass, link_length,
+                                                                   max_drift, max_velocity_drift)
+        if status != HELD_DONE:
+            return HeldSteps(s, steps, resting, gust, noise_index, max_drift, max_velocity_drift, status, d)
     return HeldSteps(s, steps, resting, gust, noise_index, max_drift, max_velocity_drift, HELD_DONE, 0.0)
 
 
@@ -519,17 +534,17 @@ class SimulatedVehicle:
 
     def _finish_step(self) -> None:
         veh = self._plant.vehicle
-        if not state_is_finite(self._s):
+        self._s, status, d, self.max_constraint_drift, self.max_velocity_constraint_drift = checked_step(
+            self._s, self._steps, veh.quad_mass, veh.load_mass, veh.link_length, self.max_constraint_drift,
+            self.max_velocity_constraint_drift)
+        self._raise_for(status, d)
+
+    def _raise_for(self, status: int, drift: float) -> None:
+        """The error of a step's status (:func:`checked_step`), if any."""
+        if status == HELD_NOT_FINITE:
             raise SimulationDivergedError(self._t, "the state is no longer finite")
-        d, dv = constraint_drift(self._s, veh.link_length)
-        if drift_breaks_down(d, veh.link_length):
-            raise SimulationDivergedError(self._t, f"link length off by {d:.3g} m in one step")
-        if d > self.max_constraint_drift:
-            self.max_constraint_drift = d
-        if dv > self.max_velocity_constraint_drift:
-            self.max_velocity_constraint_drift = dv
-        if needs_projection(d, dv, self._steps):
-            self._s = projected_onto_constraints(self._s, veh.quad_mass, veh.load_mass, veh.link_length)
+        if status == HELD_DRIFTED:
+            raise SimulationDivergedError(self._t, f"link length off by {drift:.3g} m in one step")
 
     def _rk4(self, f: Rhs, t: float, s: list[float], h: float) -> list[float]:
         try:
@@ -623,10 +638,8 @@ class SimulatedVehicle:
             if out.status == HELD_NEED_NOISE:
                 assert turbulence is not None
                 turbulence.draw_more()
-            elif out.status == HELD_NOT_FINITE:
-                raise SimulationDivergedError(self._t, "the state is no longer finite")
-            elif out.status == HELD_DRIFTED:
-                raise SimulationDivergedError(self._t, f"link length off by {out.drift:.3g} m in one step")
+            else:
+                self._raise_for(out.status, out.drift)
 
     def _pads_array(self, world: SimWorld) -> Any:
         if self._pads is None or self._pads[0] is not world:
