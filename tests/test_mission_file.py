@@ -634,6 +634,8 @@ def mutated_documents(draw: st.DrawFn) -> str:
             parent[path[-1]]
         except (KeyError, IndexError, TypeError):
             continue  # an earlier mutation removed or replaced this part
+        if not isinstance(parent, (dict, list)):
+            continue  # an earlier mutation made the parent a string (indexable, but not a container)
         key = path[-1]
         op = draw(st.sampled_from(["delete", "replace", "unknown", "negate", "scale"]))
         if op == "delete":
