@@ -23,7 +23,7 @@ from typing import Any, Literal, Protocol
 from aeromanip.controller.types import Command, VehicleState
 from aeromanip.controller.vec3 import ZERO
 from aeromanip.mission.errors import UserError
-from aeromanip.mission.events import EventSink, FailsafeFired, MissionEvent, Notice
+from aeromanip.mission.events import EventSink, FailsafeFired, Landed, MissionEvent, Notice
 from aeromanip.mission.loop import LoopHooks, TickRecorder
 from aeromanip.mission.mission_model import Mission
 from aeromanip.mission.runner import confirms_by_lifting, run_mission
@@ -40,14 +40,15 @@ LOOP_STALL_PERIODS = 25
 """A control loop whose tick took this many periods (and at least LOOP_STALL_MIN_S, host time)
 has stalled: well inside ArduPilot's GUID_TIMEOUT (3 s), half PX4's COM_OF_LOSS_T (1 s)."""
 LOOP_STALL_MIN_S = 0.5
-MAX_STATE_AGE_S = 0.25
-"""State older than this (host seconds since the older of position and attitude arrived) is stale."""
 PREFLIGHT_WAIT_S = 30.0
 """Longest wait for the streams to become ready (the estimator can take ~30 s after boot)."""
 LINK_LOAD_LIMIT = 0.8
 GRASP_LIFT_M = 0.08
 """How far the lift check raises a grasp before judging it (no gripper state reported)."""
 GRASP_LIFT_SPEED_M_S = 0.05
+FAILSAFE_LANDING_WAIT_S = 45.0
+"""How long [host s] the runner watches the autopilot land after a failsafe before it gives up
+(the vehicle stays with the autopilot): PX4 SITL took 14.7 s from 2 m to "Disarmed by landing"."""
 
 
 RunError = UserError  # a refusal before or during the connection: one line, exit code 2
@@ -95,10 +96,10 @@ def preflight_limits(mission: Mission) -> PreflightLimits:
     """The pre-flight limits: thrust margin with the heaviest object, the geofence, the battery."""
     v = mission.vehicle
     heaviest = v.quad_mass + v.tip_mass(mission.heaviest_object.mass)
-    fence = mission.world.geofence
+    fence, safety = mission.world.geofence, mission.safety
     return PreflightLimits(heaviest_total_mass_kg=heaviest, geofence_min_enu=fence.min, geofence_max_enu=fence.max,
-                           min_battery_fraction=mission.safety.battery_min, max_state_age_s=MAX_STATE_AGE_S,
-                           max_hover_fraction=mission.safety.max_hover_fraction, home_enu=mission.world.home,
+                           min_battery_fraction=safety.battery_min, max_state_age_s=safety.max_state_age,
+                           max_hover_fraction=safety.max_hover_fraction, home_enu=mission.world.home,
                            home_heading=mission.world.home_heading, ground_z=mission.world.ground_z)
 
 
@@ -116,7 +117,7 @@ def failsafe_limits(mission: Mission, loop_stall_s: float) -> FailsafeLimits:
     """The per-tick failsafe limits from the mission: state age, loop stall [host s], battery,
     geofence, safe action."""
     fence = mission.world.geofence
-    return FailsafeLimits(MAX_STATE_AGE_S, loop_stall_s, mission.safety.battery_min, fence.min, fence.max,
+    return FailsafeLimits(mission.safety.max_state_age, loop_stall_s, mission.safety.battery_min, fence.min, fence.max,
                           SafeAction(mission.safety.safe_action))  # fmt: skip
 
 
@@ -127,6 +128,23 @@ def failsafe_event(trip: FailsafeTrip) -> FailsafeFired:
 
 
 # -- the run -------------------------------------------------------------------------------------
+def _watch_failsafe_landing(vehicle: MissionVehicle, notice: Callable[[str, str], None],
+                            on_event: Callable[[MissionEvent], None]) -> bool:
+    """After a failsafe's land command: wait for the autopilot's disarm (True), reporting it as the
+    mission's ``landed`` event, or give up after FAILSAFE_LANDING_WAIT_S (False)."""
+    notice("failsafe: the autopilot is landing; waiting for its disarm (Ctrl-C stops waiting)", "warning")
+    try:
+        waited = vehicle.await_autopilot_landing(FAILSAFE_LANDING_WAIT_S)
+    except KeyboardInterrupt:
+        waited = None
+    if waited is None:
+        notice("failsafe: the vehicle did not report disarmed; it stays with the autopilot", "error")
+        return False
+    notice(f"failsafe: landed and disarmed {waited:.1f} s after the land command", "info")
+    on_event(MissionEvent(vehicle.time, None, None, Landed()))
+    return True
+
+
 def _connect(backend: str, cfg: MavlinkConfig, loop_stall_s: float) -> MavlinkBackend:
     if backend == "mavsdk":
         return MavsdkVehicle.connect(cfg, loop_stall_s=loop_stall_s)
@@ -164,7 +182,7 @@ def fly_mission(mission: Mission, run: MavlinkRun, events: EventSink,
     try:
         cfg = MavlinkConfig(url=run.url, mass_cal_kg=veh.quad_mass + veh.gripper_mass, link_length_m=veh.link_length,
                             autopilot=run.autopilot, rate_hz=rate, signing_key=run.signing_key, gravity=veh.gravity,
-                            max_state_age_s=MAX_STATE_AGE_S)  # fmt: skip
+                            max_state_age_s=mission.safety.max_state_age)  # fmt: skip
     except ValueError as exc:
         raise RunError(str(exc)) from None
     warning = _link_warning(cfg.url, rate, cfg.signing_key is not None)
@@ -244,6 +262,9 @@ def fly_mission(mission: Mission, run: MavlinkRun, events: EventSink,
             # the script ended in the air (an abort with hold) or the landing was not accepted
             notice(f"end of the run in the air: {backend.failsafe(safe_action)}", "warning")
         summary = dict(result.summary)
+        trip = monitor.tripped
+        if trip is not None and trip.action is SafeAction.LAND and not summary.get("landed"):
+            summary["landed"] = _watch_failsafe_landing(vehicle, notice, on_event)
         summary["seed"] = None
         figures = vehicle.loop_figures()
         fired = None if monitor.tripped is None else failsafe_event(monitor.tripped).data()

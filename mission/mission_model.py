@@ -291,12 +291,15 @@ class SafetySpec:
     safe_action: ``"land"`` or ``"hold"`` (see :data:`SAFE_ACTIONS`).
     max_hover_fraction: the pre-flight check's limit on hover thrust / full thrust with the
     heaviest object [-], in (0, 1] (MAVLink backends; default 0.7).
+    max_state_age: the stale-state failsafe's limit [s], > 0: host seconds since the older of
+    position and attitude arrived (MAVLink backends; default 0.25).
     """
 
     max_pos_err: float = key("number", positive=True, unit="m")
     battery_min: float = key("number")
     safe_action: str = key("string", choices=SAFE_ACTIONS)
     max_hover_fraction: float = key("number", 0.7, positive=True)
+    max_state_age: float = key("number", 0.25, positive=True, unit="s")
 
 
 @dataclass(frozen=True)

@@ -724,3 +724,14 @@ def test_max_hover_fraction_defaults_and_is_bounded() -> None:
     with pytest.raises(FileError) as info:
         parse_mission(bad, "m.yaml")
     assert "safety.max_hover_fraction" in str(info.value) and "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize("value", ["0", "-0.1", "fast"])
+def test_max_state_age_defaults_to_a_quarter_second_and_must_be_positive(value: str) -> None:
+    text = example_path("pick-and-place").read_text(encoding="utf-8")
+    assert "max_state_age" not in text and load_mission(example_path("pick-and-place")).safety.max_state_age == 0.25
+    with_key = text.replace("  max_hover_fraction: 0.7 ", "  max_state_age: 0.5\n  max_hover_fraction: 0.7 ")
+    assert parse_mission(with_key, "m.yaml").safety.max_state_age == 0.5
+    with pytest.raises(FileError) as info:
+        parse_mission(with_key.replace("max_state_age: 0.5", f"max_state_age: {value}"), "m.yaml")
+    assert "safety.max_state_age" in str(info.value) and "m.yaml" in str(info.value) and "\n" not in str(info.value)

@@ -77,6 +77,7 @@ safety:
   battery_min: 0.2
   safe_action: land
   max_hover_fraction: 0.7
+  max_state_age: 0.5        # s: a shared SITL host delays the state by 0.25 s now and then
 
 simulator:                  # the built-in simulator's stand-in for SITL (ignored over MAVLink)
   physics_step: 0.001

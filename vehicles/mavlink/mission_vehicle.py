@@ -29,9 +29,9 @@ from collections import deque
 
 from aeromanip.controller.types import Command, VehicleState
 from aeromanip.controller.vec3 import ZERO
-from aeromanip.vehicles.mavlink.backend import GRIPPER_SETTLE_S, LandingCommand, MavlinkBackend
+from aeromanip.vehicles.mavlink.backend import GRIPPER_SETTLE_S, LandingCommand, MavlinkBackend, VehicleError
 from aeromanip.vehicles.mavlink.commands import result_text
-from aeromanip.vehicles.mavlink.link import mavlink
+from aeromanip.vehicles.mavlink.link import LinkError, mavlink
 from aeromanip.vehicles.mavlink.telemetry import GripperState, StateSample
 from aeromanip.vehicles.vehicle import ActionKind, ActionOutcome, VehicleAction
 
@@ -198,6 +198,25 @@ class MissionVehicle:
         self.backend.close()
 
     # -- for the failsafes and the summary -----------------------------------------------------
+    def await_autopilot_landing(self, timeout_s: float, poll_s: float = 0.1) -> float | None:
+        """After a failsafe has handed the vehicle to the autopilot's landing: watch it (state
+        samples, for :attr:`climb_after_land_m` from the altitude now) until it disarms. Returns the
+        host seconds waited when it disarmed, None when it is still armed after ``timeout_s`` or the
+        link failed (the autopilot keeps the vehicle either way)."""
+        start = time.monotonic()
+        self._landing = True
+        if self._land_z is None and self.last_sample is not None:
+            self._land_z = self._max_z_after_land = self.last_sample.state.quad_pos[2]
+        while time.monotonic() - start < timeout_s:
+            try:
+                self.sample()
+                if not self.backend.health().armed:
+                    return time.monotonic() - start
+            except (VehicleError, LinkError):
+                return None
+            time.sleep(poll_s)
+        return None
+
     @property
     def landing(self) -> bool:
         """A landing was started: the autopilot has the vehicle (the loop only waits for the disarm)."""
