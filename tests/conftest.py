@@ -3,6 +3,8 @@
 - The real autopilot firmware for ``@pytest.mark.sitl`` tests, found through
   ``AEROMANIP_ARDUPILOT_SITL`` (the ``arducopter`` binary) and ``AEROMANIP_PX4_SITL`` (the PX4
   folder with ``bin/px4`` and ``etc/``).
+- ``procs`` starts child processes of the installed CLI (``processes.Proc``) and stops them after
+  the test.
 - The MAVLink sim vehicle (helpers in ``mavlink_sim.py``): ``sim`` starts sim vehicles,
   ``connect`` connects the pymavlink backend to one, both cleaned up after the test;
   ``no_leftover_threads`` fails a test that leaves a MAVLink thread running (the MAVLink test
@@ -28,6 +30,7 @@ from aeromanip.vehicles.mavlink.pymavlink_backend import MavlinkVehicle
 from aeromanip.vehicles.simvehicle.server import SimVehicleConfig, SimVehicleServer
 from aeromanip.vehicles.sitl import ARDUPILOT_ENV, PX4_ENV
 from mavlink_sim import LENGTH, MASS, SPEED, free_port
+from processes import Proc
 
 REALTIME_PREFIXES = ("test_mavlink_", "test_sitl_", "test_bridge_")
 REALTIME_MODULES = frozenset({"test_logs_live", "test_logs_sigkill", "test_run_live"})
@@ -115,3 +118,15 @@ def connect() -> Iterator[Callable[..., MavlinkVehicle]]:
         v.close()
 
 
+@pytest.fixture
+def procs() -> Iterator[Callable[[list[str]], Proc]]:
+    started: list[Proc] = []
+
+    def start(args: list[str]) -> Proc:
+        p = Proc(args)
+        started.append(p)
+        return p
+
+    yield start
+    for p in reversed(started):
+        p.stop()

@@ -9,11 +9,8 @@ without ground turbulence, so that a run takes ~10 s of wall time."""
 from __future__ import annotations
 
 import re
-import signal
-import subprocess
-import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -23,13 +20,10 @@ from aeromanip.mission.events import MissionEvent, Notice
 from aeromanip.mission.mavlink_run import MavlinkRun, fly_mission
 from aeromanip.mission.mission_file import example_path, load_mission
 from aeromanip.vehicles.mavlink.link import MavlinkLink, mavlink, parse_signing_key
-from installed import AEROMANIP, cli_env
 from mavlink_sim import free_port
+from processes import Proc
 
-REPO = Path(__file__).resolve().parents[1]
 SPEED = 4.0
-ENV = cli_env()
-EVENT = re.compile(r"^\[\s*([0-9.]+)\] (\w+): (.*)$")
 PROGRESS = re.compile(r"^\[\s*([0-9.]+) s\] (.*)$")
 
 
@@ -45,77 +39,6 @@ def short_mission(tmp_path: Path) -> Path:
     path.write_text(text, encoding="utf-8")
     load_mission(path)
     return path
-
-
-class Proc:
-    """A child process whose output lines are collected by threads (no pipe can fill up)."""
-
-    def __init__(self, args: list[str]) -> None:
-        self.popen = subprocess.Popen([*AEROMANIP, *args], cwd=REPO, env=ENV,
-                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
-        self.out: list[str] = []
-        self.err: list[str] = []
-        self._threads = [threading.Thread(target=self._pump, args=(s, d), daemon=True)
-                         for s, d in ((self.popen.stdout, self.out), (self.popen.stderr, self.err))]  # fmt: skip
-        for t in self._threads:
-            t.start()
-
-    @staticmethod
-    def _pump(stream: object, dest: list[str]) -> None:
-        for line in stream:  # type: ignore[attr-defined]
-            dest.append(line.rstrip("\n"))
-
-    def wait_line(self, pattern: str, timeout: float, stream: str = "out") -> str | None:
-        lines = self.out if stream == "out" else self.err
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            for line in list(lines):
-                if re.search(pattern, line):
-                    return line
-            if self.popen.poll() is not None and not any(t.is_alive() for t in self._threads):
-                break
-            time.sleep(0.02)
-        return next((line for line in list(lines) if re.search(pattern, line)), None)
-
-    def wait(self, timeout: float) -> int:
-        code = self.popen.wait(timeout=timeout)
-        for t in self._threads:
-            t.join(timeout=5.0)
-        return code
-
-    def stop(self) -> None:
-        if self.popen.poll() is None:
-            self.popen.send_signal(signal.SIGTERM)
-            try:
-                self.popen.wait(timeout=10.0)
-            except subprocess.TimeoutExpired:
-                self.popen.kill()
-                self.popen.wait()
-        for t in self._threads:
-            t.join(timeout=5.0)
-
-    def events(self) -> list[tuple[float, str, str]]:
-        """The sim vehicle's event lines (stderr): (vehicle time, kind, detail)."""
-        found = []
-        for line in list(self.err):
-            m = EVENT.match(line)
-            if m:
-                found.append((float(m.group(1)), m.group(2), m.group(3)))
-        return found
-
-
-@pytest.fixture
-def procs() -> Iterator[Callable[[list[str]], Proc]]:
-    started: list[Proc] = []
-
-    def start(args: list[str]) -> Proc:
-        p = Proc(args)
-        started.append(p)
-        return p
-
-    yield start
-    for p in reversed(started):
-        p.stop()
 
 
 def sim_vehicle(procs: Callable[[list[str]], Proc], autopilot: str, mission: Path | None, *extra: str
@@ -315,10 +238,16 @@ def test_stalled_telemetry_fires_the_failsafe_and_lands(procs, tmp_path: Path) -
     t_land = next(t for t, kind, d in events if kind == "mode" and "LAND" in d)
     with LogReader(log) as r:
         fired = [e for e in r.records("/mission/events") if e["kind"] == "failsafe"]
+        kinds = [e["kind"] for e in r.records("/mission/events")]
+        summary = r.summary
     assert len(fired) == 1 and fired[0]["data"]["cause"] == "stale_state" and fired[0]["data"]["action"] == "land"
-    limit = 0.25  # mission.mavlink_run.MAX_STATE_AGE_S, host seconds
+    limit = 0.25  # the mission's safety.max_state_age (default), host seconds
     assert limit < fired[0]["data"]["age_s"] < limit + 0.25
     assert 0.0 < t_land - t_stall < (limit + 0.25) * SPEED + 0.5  # vehicle seconds
+    # the runner watched the autopilot's landing to the disarm: the summary says so, as an event
+    assert summary is not None and summary["landed"] is True and summary["outcome"] == "aborted"
+    assert kinds.index("landed") > kinds.index("failsafe")
+    assert any("landed and disarmed" in line for line in run.out), run.out
 
 
 @pytest.mark.slow
