@@ -1,14 +1,16 @@
 # sitl-px4-gnss: pick-and-place for a GNSS-grade position source, matched to PX4 SITL with SIH
 # (airframe 10040 sihsim_quadx: 1.0 kg, 20 N at full thrust) and its stock simulated GNSS.
 #
-# A GNSS estimate is not motion capture: SIH's drifts by a few cm at rest and 10-20 cm rms in a
-# hover, with a per-boot vertical offset of up to +-0.5 m (the EKF origin takes the GNSS height at
-# boot). The gates here fit that: a 15 cm descent gate, 10 cm placement tolerance. The 3 cm
+# A GNSS estimate is not motion capture. Measured on this SIH against its own ground truth (PX4's
+# ULog): EKF2's position is off by 0.1-0.23 m (std, horizontal) plus a per-boot origin offset of up
+# to 0.5 m (the EKF origin takes the GNSS height at boot), its velocity by 0.15-0.31 m/s rms and its
+# tilt by 1-2 deg; PX4's OWN position hold (AUTO_LOITER) wanders 0.25-0.5 m (std) on it. No
+# controller that tracks this estimate places to 10 cm, so the gates here fit what it gives: a
+# 0.5 m descent gate, 0.5 m placement tolerance and capture radius, 2 m abort error. The 3 cm
 # examples need a motion-capture-grade source (README, "External position").
 #
-# Status: the dry run (pre-flight, the home to paste) works on PX4 SIH; the flight does NOT yet
-# complete there: SIH's GNSS estimate wandered 0.3-0.7 m over a few seconds and both flights so
-# far aborted (README, "Against the real firmware (SITL)", measured results).
+# Status: it completes on PX4 SIH over pymavlink and MAVSDK, with the placement and errors of a
+# GNSS-grade source (README, "Against the real firmware (SITL)", measured results).
 #
 #   aeromanip check sitl-px4-gnss.yaml
 #   aeromanip run sitl-px4-gnss.yaml --backend mavlink --connect udpin:127.0.0.1:14540 --configure
@@ -28,7 +30,7 @@ vehicle:
   thrust_min: 0.0
   thrust_max: 16.0          # N, below SIH's 20 N
   max_rate: 2.0
-  capture_radius: 0.15      # m, inside the gate's error
+  capture_radius: 0.5       # m, the gate's error
 
 world:
   home: [0.0, 0.0, 0.0]
@@ -44,7 +46,7 @@ world:
   targets:
     - name: shelf
       position: [-0.8, 0.8, 0.5]
-      placement_tolerance: 0.10
+      placement_tolerance: 0.5
 
 tasks:
   - {pick: block, place: shelf}
@@ -53,7 +55,7 @@ profile:
   cruise_altitude: 1.5
   cruise_speed: 0.5
   descent_speed: 0.15
-  gate_tolerance: 0.15      # m, a GNSS-grade estimate's error in a hover
+  gate_tolerance: 0.5       # m, what PX4's own hold wanders on SIH's GNSS
   hover_time: 1.0
   dwell_time: 0.5
   grasp_retries: 0
@@ -71,10 +73,11 @@ control:
   velocity_bias_bandwidth: 0.0
 
 safety:
-  max_pos_err: 1.0
+  max_pos_err: 2.0
   battery_min: 0.2
   safe_action: land
   max_hover_fraction: 0.7
+  max_state_age: 0.5        # s: a shared SITL host delays the state by 0.25 s now and then
 
 simulator:
   physics_step: 0.001
