@@ -14,6 +14,9 @@ the ground.
   vehicle to the pilot, who lands it.
 - A low battery (``BATT_CAPACITY`` set so that the flight drains it below ``safety.battery_min``):
   the runner's battery failsafe lands.
+- A grasp that carries nothing: SITL has no load, so with ``grasp_confirmation: auto`` (ArduPilot
+  reports no gripper state: the lift check) or ``lift`` the grasp is reported missed, and the
+  mission flies home and lands there.
 
 Marked ``sitl`` and ``sitl_long`` (deselected by default; ``pytest -m sitl`` runs them).
 """
@@ -125,10 +128,10 @@ def gcs(ardupilot_2x: FirmwareProcess) -> Iterator[GroundStation]:
         station.close()
 
 
-def mission_where_it_stands(gcs: GroundStation, tmp_path: Path) -> Path:
+def mission_where_it_stands(gcs: GroundStation, tmp_path: Path, profile: dict[str, Any] | None = None) -> Path:
     """The short mission moved horizontally (home, objects, targets, geofence) to where the vehicle
-    stands now: a failsafe may have landed it away from home, and the pre-flight check refuses a
-    vehicle that is not at ``world.home``."""
+    stands now (a failsafe may have landed it away from home, and the pre-flight check refuses a
+    vehicle that is not at ``world.home``), with ``profile`` keys replaced."""
     assert gcs.pump(5.0, lambda: bool(gcs.positions)), "no LOCAL_POSITION_NED from SITL"
     _, north, east, _ = gcs.positions[-1]
     doc = yaml.safe_load(MISSION.read_text(encoding="utf-8"))
@@ -142,14 +145,15 @@ def mission_where_it_stands(gcs: GroundStation, tmp_path: Path) -> Path:
     world["geofence"] = {k: moved(v) for k, v in world["geofence"].items()}
     for item in (*world["objects"], *world["targets"]):
         item["position"] = moved(item["position"])
+    doc["profile"].update(profile or {})
     path = tmp_path / "mission.yaml"
     path.write_text(yaml.safe_dump(doc, sort_keys=False), encoding="utf-8")
     return path
 
 
 def start_flight(procs: Callable[[list[str]], Proc], fw: FirmwareProcess, gcs: GroundStation,
-                 tmp_path: Path) -> Proc:  # fmt: skip
-    mission = mission_where_it_stands(gcs, tmp_path)
+                 tmp_path: Path, profile: dict[str, Any] | None = None) -> Proc:  # fmt: skip
+    mission = mission_where_it_stands(gcs, tmp_path, profile)
     files = ["--json", str(tmp_path / "summary.json"), "--log", str(tmp_path / "flight.mcap")]
     run = procs(["run", str(mission), "--backend", "mavlink", "--connect", fw.mavlink_url, "--configure", "--arm",
                  "--rate", "50", *files])  # fmt: skip
@@ -246,3 +250,20 @@ def test_low_battery_lands(
     assert s["link"]["failsafe"]["cause"] == "battery" and s["link"]["failsafe"]["action"] == "land", s["link"]
     assert s["landed"] is True
     gcs.set_param("BATT_CAPACITY", 3300.0)
+
+
+@pytest.mark.parametrize("confirmation", ["auto", "lift"])
+def test_without_a_load_the_lift_check_reports_the_grasp_missed_and_lands_at_home(
+    ardupilot_2x: FirmwareProcess, gcs: GroundStation, procs: Callable[[list[str]], Proc], tmp_path: Path,
+    confirmation: str,
+) -> None:
+    run = start_flight(procs, ardupilot_2x, gcs, tmp_path, {"grasp_confirmation": confirmation})
+    home = yaml.safe_load((tmp_path / "mission.yaml").read_text(encoding="utf-8"))["world"]["home"]
+    code, s = finished(run, tmp_path)
+    assert code == 1 and s["outcome"] == "aborted" and "grasp of 'block' failed" in s["reason"], s
+    assert s["objects"][0]["placed"] is False and s["objects"][0]["grasp_attempts"] == 1
+    assert any("grasp check by lifting" in line and "missed" in line for line in run.out), run.out
+    assert s["landed"] is True and s["link"]["failsafe"] is None
+    assert gcs.pump(5.0, lambda: gcs.armed is False)
+    _, north, east, _ = gcs.positions[-1]
+    assert math.hypot(east - home[0], north - home[1]) < 0.3, (east, north, home)
