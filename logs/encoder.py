@@ -10,7 +10,7 @@ channels are packed by :mod:`logs.wire`, the events and the summary by the proto
 from __future__ import annotations
 
 import struct
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 from aeromanip.logs import channels as ch
@@ -24,6 +24,14 @@ Encoded = Derived
 
 _WRITABLE = ", ".join(t for t in ch.CHANNELS if t != ch.SUMMARY)
 _STATE, _REFERENCE = ch.STATE, ch.REFERENCE
+
+
+def _position(topic: str, name: str) -> int:
+    return [f.name for f in ch.CHANNELS[topic].wire_fields].index(name)
+
+
+_QUAD, _LOAD, _ATTITUDE = (_position(_STATE, n) for n in ("quad_pos", "load_pos", "attitude"))
+_REF_QUAD = _position(_REFERENCE, "quad_pos")
 
 
 class RecordEncoder:
@@ -48,34 +56,55 @@ class RecordEncoder:
         """The messages of ``record`` on ``topic`` at run time ``t`` [s] (the record, and what the
         scene derives from it). The record's fields must be exactly the channel's, with
         ``record["t"] == t``; ValueError otherwise. Events go to :meth:`event`."""
-        pack = PACKERS.get(topic)
-        if pack is None:
+        if topic not in PACKERS:
             if topic == ch.EVENTS:
                 return self.event(t, record)
             raise ValueError(f"cannot write topic {topic!r} (writable: {_WRITABLE}; the summary goes to close())")
-        if len(record) != self._sizes[topic] or record["t"] != t or topic not in self._checked:
-            self._check(ch.CHANNELS[topic], t, record)
+        spec = ch.CHANNELS[topic]
+        if len(record) != self._sizes[topic] or topic not in self._checked:
+            self._check(spec, t, record)
         try:
-            data = pack(record)
-        except (KeyError, TypeError, struct.error):
-            self._check(ch.CHANNELS[topic], t, record)
+            values = tuple([record[f.name] for f in spec.wire_fields])
+        except KeyError:
+            self._check(spec, t, record)
             raise
-        if t == self._t:  # the records of one tick share their time
-            ns = self._ns
-        else:
-            ns = self._ns = to_ns(t)
-            self._t = t
-            if ns > self.last_ns:
-                self.last_ns = ns
-        if topic == _STATE:
-            derived = self._scene.on_state(ns, record)
-            if derived:
-                return [(topic, ns, data), *derived]
-        elif topic == _REFERENCE:
-            derived = self._scene.on_reference(ns, record)
-            if derived:
-                return [(topic, ns, data), *derived]
-        return [(topic, ns, data)]
+        return self.values(topic, t, values)
+
+    def values(self, topic: str, t: float, values: Sequence[Any]) -> list[Encoded]:
+        """The messages of a record on a fixed-layout ``topic`` given as its values in the order of
+        the channel's wire fields (``Channel.wire_fields``: no derived fields), the first one ``t``;
+        ValueError otherwise. What :meth:`record` does, without the record's dict."""
+        out: list[Encoded] = []
+        self.tick(t, ((topic, values),), out)
+        return out
+
+    def tick(self, t: float, records: Iterable[tuple[str, Sequence[Any]]], out: list[Encoded]) -> None:
+        """Appends to ``out`` the messages of the records of one instant ``t`` (a control tick:
+        ``(topic, values)`` pairs, as in :meth:`values`), in order. On a ValueError for a bad
+        record, ``out`` holds the messages of the records before it."""
+        sizes, checked, scene = self._sizes, self._checked, self._scene
+        ns = self._ns if t == self._t else None
+        for topic, values in records:
+            pack = PACKERS.get(topic)
+            if pack is None:
+                raise ValueError(f"{topic!r} is not a fixed-layout channel (fixed: {', '.join(PACKERS)})")
+            if len(values) != sizes[topic] or values[0] != t or topic not in checked:
+                self._check_values(topic, t, values)
+            try:
+                data = pack(values)
+            except (KeyError, TypeError, struct.error):
+                self._check_values(topic, t, values)
+                raise
+            if ns is None:
+                ns = self._ns = to_ns(t)
+                self._t = t
+                if ns > self.last_ns:
+                    self.last_ns = ns
+            out.append((topic, ns, data))
+            if topic == _STATE:
+                out += scene.on_state(ns, values[_QUAD], values[_LOAD], values[_ATTITUDE])
+            elif topic == _REFERENCE:
+                out += scene.on_reference(ns, values[_REF_QUAD])
 
     def event(self, t: float, record: Mapping[str, Any]) -> list[Encoded]:
         """The message of a mission event (``kind`` required; ``phase``, ``task`` default to None,
@@ -122,6 +151,15 @@ class RecordEncoder:
             raise ValueError(f"{spec.topic}: record t = {record['t']!r} differs from the write time t = {t!r}")
         _check_shapes(spec, record)
         self._checked.add(spec.topic)
+
+    def _check_values(self, topic: str, t: float, values: Sequence[Any]) -> None:
+        """:meth:`_check` of a record given as its values (ValueError for a wrong count)."""
+        spec = ch.CHANNELS[topic]
+        names = [f.name for f in spec.wire_fields]
+        if isinstance(values, (str, bytes)) or not hasattr(values, "__len__") or len(values) != len(names):
+            raise ValueError(f"{topic}: a record's values must be a sequence of {len(names)} ({', '.join(names)}), "
+                             f"got {values!r}")
+        self._check(spec, t, dict(zip(names, values, strict=True)))
 
 
 def _check_shapes(spec: ch.Channel, record: Mapping[str, Any]) -> None:

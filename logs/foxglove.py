@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from functools import cache
 from typing import Any
 
 import foxglove
@@ -107,21 +108,38 @@ def point3(v: Vec) -> Point3:
     return Point3(x=v[0], y=v[1], z=v[2])
 
 
+@cache
 def color(c: Rgba) -> Color:
+    """The ``Color`` of ``c`` (one object per colour: the scene's few colours are built once)."""
     return Color(r=c[0], g=c[1], b=c[2], a=c[3])
+
+
+@cache
+def _size(diameter: float) -> Vector3:
+    return Vector3(x=diameter, y=diameter, z=diameter)
+
+
+@cache
+def _quaternion(q: tuple[float, ...]) -> Quaternion:
+    return Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])
 
 
 def pose(position: Vec, orientation: Sequence[float] = IDENTITY_Q) -> Pose:
     q = orientation
-    return Pose(position=vector3(position), orientation=Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]))
+    rotation = _quaternion(IDENTITY_Q) if q is IDENTITY_Q else Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])
+    return Pose(position=vector3(position), orientation=rotation)
+
+
+_ORIGIN = pose((0.0, 0.0, 0.0))
 
 
 def frame_transform(ns: int, parent: str, child: str, translation: Vec,
                     rotation: Sequence[float] = IDENTITY_Q) -> FrameTransform:
     """``child`` placed in ``parent`` at ``ns``."""
     q = rotation
+    rotation_ = _quaternion(IDENTITY_Q) if q is IDENTITY_Q else Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])
     return FrameTransform(timestamp=timestamp(ns), parent_frame_id=parent, child_frame_id=child,
-                          translation=vector3(translation), rotation=Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]))
+                          translation=vector3(translation), rotation=rotation_)
 
 
 def cube(position: Vec, size: Vec, rgba: Rgba, orientation: Sequence[float] = IDENTITY_Q) -> CubePrimitive:
@@ -129,7 +147,7 @@ def cube(position: Vec, size: Vec, rgba: Rgba, orientation: Sequence[float] = ID
 
 
 def sphere(position: Vec, diameter: float, rgba: Rgba) -> SpherePrimitive:
-    return SpherePrimitive(pose=pose(position), size=vector3((diameter, diameter, diameter)), color=color(rgba))
+    return SpherePrimitive(pose=pose(position), size=_size(diameter), color=color(rgba))
 
 
 def disc(position: Vec, diameter: float, height: float, rgba: Rgba) -> CylinderPrimitive:
@@ -142,7 +160,7 @@ def lines(points: Sequence[Point3], thickness: float, rgba: Rgba, *, strip: bool
     """A LINE_STRIP through ``points`` (``strip=False``: a LINE_LIST, one segment per pair), in the
     entity's frame, ``thickness`` in metres."""
     kind = LinePrimitiveLineType.LineStrip if strip else LinePrimitiveLineType.LineList
-    return LinePrimitive(type=kind, pose=pose((0.0, 0.0, 0.0)), thickness=thickness, scale_invariant=False,
+    return LinePrimitive(type=kind, pose=_ORIGIN, thickness=thickness, scale_invariant=False,
                          points=list(points), color=color(rgba))
 
 

@@ -15,7 +15,7 @@ costs a check. A failure of the live view (its server, a client) is reported onc
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 import foxglove
@@ -106,6 +106,20 @@ class LiveView:
                 return
             self._send(self._encoder.record(topic, t, record))
 
+    def write_tick(self, t: float, records: Iterable[tuple[str, Sequence[Any]]]) -> None:
+        """Sends the records of one instant (see :meth:`LogWriter.write_tick`); the records of
+        channels nobody watches are dropped unchecked, as by :meth:`write`."""
+        if self.active:
+            watched = self._watched
+            wanted = [(topic, values) for topic, values in records
+                      if (w := watched.get(topic)) is None or w()]
+            if wanted:
+                messages: list[Encoded] = []
+                try:
+                    self._encoder.tick(t, wanted, messages)
+                finally:
+                    self._send(messages)
+
     def event(self, t: float, record: Mapping[str, Any]) -> None:
         """Sends a mission event (see :meth:`LogWriter.event`)."""
         if self.active:
@@ -160,7 +174,7 @@ def open_live_view(address: str, *, markers: Sequence[SceneMarker] = (), geofenc
 
 class LogTee:
     """One run's records to a log writer and a live view: the interface of :class:`LogWriter`
-    (``write``, ``event``, ``flush``, ``close``, ``path``, ``closed``).
+    (``write``, ``write_tick``, ``event``, ``flush``, ``close``, ``path``, ``closed``).
 
     The writer comes first and its errors (:class:`~logs.errors.LogError`, ValueError) are the
     caller's, as without the live view; the live view cannot raise into the run (see
@@ -181,6 +195,10 @@ class LogTee:
     def write(self, topic: str, t: float, record: Mapping[str, Any]) -> None:
         self.writer.write(topic, t, record)
         self.live.write(topic, t, record)
+
+    def write_tick(self, t: float, records: Sequence[tuple[str, Sequence[Any]]]) -> None:
+        self.writer.write_tick(t, records)
+        self.live.write_tick(t, records)
 
     def event(self, t: float, record: Mapping[str, Any]) -> None:
         self.writer.event(t, record)

@@ -116,8 +116,8 @@ class SceneDeriver:
         self._next_static_ns = 0
         self._due_ns: int | None = None
         self._static_dirty = True
-        self._reference: Mapping[str, Any] | None = None
-        self._state: Mapping[str, Any] | None = None
+        self._reference: Sequence[float] | None = None  # the latest reference position P*
+        self._state: tuple[Sequence[float], Sequence[float]] | None = None  # the latest (P, p)
         self._ref_path = PathTrail()
         self._quad_path = PathTrail()
         self.markers: list[SceneMarker] = list(markers)
@@ -125,18 +125,19 @@ class SceneDeriver:
         self.geofence = geofence
         self._world = self._fixed_entities()
 
-    def on_state(self, ns: int, record: Mapping[str, Any]) -> list[Derived]:
-        """The derived messages due at ``ns``: ``/tf`` at a decimation instant (the scene of the
-        instant follows with the reference record of the same time; see :meth:`on_reference`)."""
+    def on_state(self, ns: int, quad: Sequence[float], load: Sequence[float],
+                 attitude: Sequence[float]) -> list[Derived]:
+        """The derived messages due at ``ns`` of a state record (quadrotor and load positions, the
+        attitude row-major): ``/tf`` at a decimation instant (the scene of the instant follows with
+        the reference record of the same time; see :meth:`on_reference`)."""
         out = self._pending_scene()
-        self._state = record
+        self._state = (quad, load)
         if ns < self._next_ns:
             return out
         self._next_ns = (ns // self._period_ns + 1) * self._period_ns
-        quad, load = record["quad_pos"], record["load_pos"]
         self._quad_path.add(quad)
         try:
-            q = fg.quaternion_from_matrix(record["attitude"])
+            q = fg.quaternion_from_matrix(attitude)
         except (ValueError, ZeroDivisionError, TypeError):
             q = fg.IDENTITY_Q
         tf = fg.FrameTransforms(transforms=[fg.frame_transform(ns, "world", "quad", quad, q),
@@ -145,12 +146,13 @@ class SceneDeriver:
         self._due_ns = ns
         return out
 
-    def on_reference(self, ns: int, record: Mapping[str, Any]) -> list[Derived]:
-        """The scene of a decimation instant, once its reference (logged after its state) is in."""
-        self._reference = record
+    def on_reference(self, ns: int, quad: Sequence[float]) -> list[Derived]:
+        """The scene of a decimation instant, once its reference (its position P*, logged after the
+        state) is in."""
+        self._reference = quad
         if self._due_ns is None or ns != self._due_ns:
             return []
-        self._ref_path.add(record["quad_pos"])
+        self._ref_path.add(quad)
         return self._pending_scene()
 
     def _pending_scene(self) -> list[Derived]:
@@ -160,13 +162,13 @@ class SceneDeriver:
         if ns is None or self._state is None:
             return []
         self._due_ns = None
-        quad, load = self._state["quad_pos"], self._state["load_pos"]
+        quad, load = self._state
         stamp = fg.timestamp(ns)
         entities = [fg.SceneEntity(timestamp=stamp, frame_id="world", id="link",
                                    lines=[fg.lines([fg.point3(quad), fg.point3(load)], 0.01, _LINK_RGBA)])]
         if self._reference is not None:
             entities.append(fg.SceneEntity(timestamp=stamp, frame_id="world", id="setpoint",
-                                           spheres=[fg.sphere(self._reference["quad_pos"], SETPOINT_DIAMETER,
+                                           spheres=[fg.sphere(self._reference, SETPOINT_DIAMETER,
                                                               _REF_RGBA)]))
         out: list[Derived] = [(SCENE, ns, fg.SceneUpdate(entities=entities).encode())]
         if self._static_dirty or ns >= self._next_static_ns:
@@ -186,7 +188,7 @@ class SceneDeriver:
         task = record.get("task")
         name = "pick" if kind == "grasp_result" else "drop"
         label = name if task is None else f"{name} {task}"
-        p = self._state["load_pos"]
+        p = self._state[1]
         self.event_markers.append(SceneMarker(label, (p[0], p[1], p[2]), name))
         self._static_dirty = True
 

@@ -9,19 +9,22 @@ channel table, which writes exactly the bytes ``SerializeToString`` of the proto
 for the same record (fields in number order, every field present; the tests check it byte for
 byte against :mod:`logs.schemas`). Decoding is left to the protobuf library.
 
-A channel is packable when all its fields are numbers, vectors, matrices or strings with at most
-127 choices (the events and the summary are encoded with the protobuf library instead).
+A packer takes the record's values in the order of the channel's wire fields (a tuple: reading
+a dict's fields by name cost as much as packing them). A channel is packable when all its fields
+are numbers, vectors, matrices or strings with at most 127 choices (the events and the summary are
+encoded with the protobuf library instead).
 """
 
 from __future__ import annotations
 
 import struct
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from aeromanip.logs import channels as ch
 
-Packer = Callable[[Mapping[str, Any]], bytes]
+Packer = Callable[[Sequence[Any]], bytes]
+"""Packs the values of a record, in the order of its channel's wire fields, as its protobuf message."""
 
 _WIRE_FIXED64, _WIRE_LENGTH, _WIRE_VARINT = 1, 2, 0
 
@@ -45,30 +48,31 @@ def packable(spec: ch.Channel) -> bool:
 
 
 def packer(spec: ch.Channel) -> Packer:
-    """The function encoding a record of ``spec`` (a mapping with the channel's fields) as its
-    protobuf message. ``KeyError`` for a missing field, ``struct.error`` for a wrong length or a
-    value that is not a number, ``KeyError`` for a string outside the choices."""
+    """The function encoding a record of ``spec`` (its values in the order of
+    ``spec.wire_fields``) as its protobuf message. ``IndexError`` for too few values,
+    ``struct.error`` for a wrong length or a value that is not a number, ``KeyError`` for a string
+    outside the choices."""
     if not packable(spec):
         raise ValueError(f"{spec.topic}: not a fixed-layout channel")
     fmt = ["<"]
     args: list[str] = []
     enums: dict[str, dict[str, int]] = {}
     for number, f in enumerate(spec.wire_fields, 1):
-        key = repr(f.name)
+        value = f"v[{number - 1}]"
         if f.kind == "number":
             tag = _varint(number << 3 | _WIRE_FIXED64)
             fmt.append(f"{len(tag)}Bd")
-            args += [*map(str, tag), f"r[{key}]"]
+            args += [*map(str, tag), value]
         elif f.length is not None:
             tag = _varint(number << 3 | _WIRE_LENGTH) + _varint(8 * f.length)
             fmt.append(f"{len(tag)}B{f.length}d")
-            args += [*map(str, tag), f"*r[{key}]"]
+            args += [*map(str, tag), f"*{value}"]
         else:
             tag = _varint(number << 3 | _WIRE_VARINT)
             fmt.append(f"{len(tag) + 1}B")
             enums[f.name] = {c: i for i, c in enumerate(f.choices, 1)}
-            args += [*map(str, tag), f"_enums[{key}][r[{key}]]"]
-    source = f"def pack(r):\n    return _pack({', '.join(args)})\n"
+            args += [*map(str, tag), f"_enums[{f.name!r}][{value}]"]
+    source = f"def pack(v):\n    return _pack({', '.join(args)})\n"
     namespace: dict[str, Any] = {"_pack": struct.Struct("".join(fmt)).pack, "_enums": enums}
     exec(compile(source, f"<aeromanip.logs.wire {spec.topic}>", "exec"), namespace)
     pack: Packer = namespace["pack"]

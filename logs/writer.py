@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -191,12 +191,23 @@ class LogWriter:
         """Logs ``record`` on ``topic`` at run time ``t`` [s]; the record's fields must be exactly
         the channel's (:data:`logs.channels.CHANNELS`), with ``record["t"] == t`` (ValueError
         otherwise). Events are passed on to :meth:`event`. LogError when the file cannot be written."""
-        messages = self._encoder.record(topic, t, record)
+        self._log_messages(self._encoder.record(topic, t, record))
+
+    def write_tick(self, t: float, records: Iterable[tuple[str, Sequence[Any]]]) -> None:
+        """Logs the records of one instant ``t`` (a control tick), each ``(topic, values)`` on a
+        fixed-layout channel with the record's values in the order of the channel's wire fields
+        (``Channel.wire_fields``, ``t`` first): what :meth:`write` does for each, in one call and
+        without a dict per record (the control loop's path). ValueError for a bad record, after
+        logging the records before it. LogError when the file cannot be written."""
         if self._closed or self._failure is not None:
-            self._send(messages)  # raises
-        log = self._log
-        for topic_, ns, data in messages:
-            log[topic_](data, ns)
+            self._send([])  # raises
+        messages: list[Encoded] = []
+        try:
+            self._encoder.tick(t, records, messages)
+        finally:
+            log = self._log
+            for topic, ns, data in messages:
+                log[topic](data, ns)
         if self._clock() - self._last_flush >= self._flush_interval:
             self.flush()
         elif self._disk.error is not None:
@@ -248,6 +259,17 @@ class LogWriter:
         return self._closed
 
     # -- internals ------------------------------------------------------------------------------
+
+    def _log_messages(self, messages: list[Encoded]) -> None:
+        if self._closed or self._failure is not None:
+            self._send(messages)  # raises
+        log = self._log
+        for topic, ns, data in messages:
+            log[topic](data, ns)
+        if self._clock() - self._last_flush >= self._flush_interval:
+            self.flush()
+        elif self._disk.error is not None:
+            raise self._failed()
 
     def _send(self, messages: list[Encoded]) -> None:
         if self._closed:

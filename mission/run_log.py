@@ -1,9 +1,10 @@
 """Writes a run to MCAP through :class:`logs.writer.LogWriter`: every controller evaluation the
 loop applies (state, reference, command, applied command, internals) and every mission event.
 
-The log's records are plain dicts built here from the controller's data classes (their vectors
-the controller's own tuples: the writer reads any sequence); ``logs/`` knows nothing of them
-beyond the field names of ``logs/channels.py``.
+The log's records are built here from the controller's data classes as tuples of their values in
+the order of the channel table's fields (the vectors the controller's own tuples: the writer reads
+any sequence; no dict per record: this is the loop's hot path); ``logs/`` knows nothing of them
+beyond the fields of ``logs/channels.py`` (the tests read every field back by name).
 """
 
 from __future__ import annotations
@@ -32,57 +33,43 @@ def software_version() -> str:
         return "unknown"
 
 
-def state_record(t: float, s: VehicleState) -> dict[str, Any]:
-    """The ``/vehicle/state`` record (its derived fields, r, n and w, the reader computes)."""
+def state_values(t: float, s: VehicleState) -> tuple[Any, ...]:
+    """The ``/vehicle/state`` record's values, in the channel's field order (its derived fields, r,
+    n and w, the reader computes)."""
     a = s.attitude
-    return {
-        "t": t, "quad_pos": s.quad_pos, "quad_vel": s.quad_vel, "load_pos": s.load_pos,
-        "load_vel": s.load_vel, "attitude": (*a[0], *a[1], *a[2]),
-    }
+    return (t, s.quad_pos, s.quad_vel, s.load_pos, s.load_vel, (*a[0], *a[1], *a[2]))
 
 
-def truth_record(t: float, truth: Truth) -> dict[str, Any]:
-    """The ``/vehicle/truth`` record of a simulated vehicle flown by an autopilot, at ``t``."""
+def truth_values(t: float, truth: Truth) -> tuple[Any, ...]:
+    """The ``/vehicle/truth`` record's values of a simulated vehicle flown by an autopilot, at ``t``."""
     s = truth.state
     a = s.attitude
-    return {
-        "t": t, "quad_pos": s.quad_pos, "quad_vel": s.quad_vel, "load_pos": s.load_pos, "load_vel": s.load_vel,
-        "attitude": (*a[0], *a[1], *a[2]), "body_rate": truth.body_rate, "specific_force": truth.specific_force,
-        "thrust": sum(truth.rotor_thrusts), "load_mass": truth.load_mass, "resting": 1.0 if truth.resting else 0.0,
-    }
+    return (t, s.quad_pos, s.quad_vel, s.load_pos, s.load_vel, (*a[0], *a[1], *a[2]), truth.body_rate,
+            truth.specific_force, sum(truth.rotor_thrusts), truth.load_mass, 1.0 if truth.resting else 0.0)
 
 
-def reference_record(t: float, r: RefSample) -> dict[str, Any]:
-    q, n = r.quad_pos, r.link_dir
-    return {
-        "t": t, "quad_pos": q[0], "quad_vel": q[1], "quad_acc": q[2], "quad_jerk": q[3],
-        "link_dir": n[0], "link_dir_d": n[1], "link_dir_dd": n[2], "link_dir_ddd": n[3],
-        "heading": r.heading,
-    }
+def reference_values(t: float, r: RefSample) -> tuple[Any, ...]:
+    """The ``/reference`` record's values: P* and n_d with their derivatives 0..3, the heading."""
+    return (t, *r.quad_pos, *r.link_dir, r.heading)
 
 
-def command_record(t: float, tick: str, c: Command) -> dict[str, Any]:
-    return {"t": t, "tick": tick, "thrust": c.thrust, "quad_rate": c.quad_rate, "link_torque": c.link_torque}
+def command_values(t: float, tick: str, c: Command) -> tuple[Any, ...]:
+    """The ``/command`` (or ``/command/applied``) record's values."""
+    return (t, tick, c.thrust, c.quad_rate, c.link_torque)
 
 
-def internals_record(t: float, state: VehicleState, out: ControlOutput, dist_est: DistEst, load_mass: float,
-                     pos_err: float) -> dict[str, Any]:
-    """The ``/controller/internals`` record; the disturbance estimate both as its thrust-axis
-    component (``dist_est``: b_hat, or r . d_hat) and as a force (``dist_est_vec``); n* (derived)
-    the reader computes."""
+def internals_values(t: float, state: VehicleState, out: ControlOutput, dist_est: DistEst, load_mass: float,
+                     pos_err: float) -> tuple[Any, ...]:
+    """The ``/controller/internals`` record's values; the disturbance estimate both as its
+    thrust-axis component (``dist_est``: b_hat, or r . d_hat) and as a force (``dist_est_vec``);
+    n* (derived) the reader computes."""
     i = out.internals
     r = state.thrust_dir
     rate = out.dist_est_rate
-    y = i.est_input
-    return {
-        "t": t, "cm_pos_err": i.cm_pos_err, "cm_vel_err": i.cm_vel_err, "acc_cmd": i.acc_cmd,
-        "thrust_dir_err": i.thrust_dir_err, "link_err": i.link_err,
-        "link_rate_err": i.link_rate_err, "lyap_cm": i.lyap_cm, "lyap_rate_cm": i.lyap_rate_cm,
-        "lyap_link": i.lyap_link, "lyap_rate_link": i.lyap_rate_link, "est_input": dist_est_along_thrust(y, r),
-        "thrust_acc": i.thrust_acc, "dist_est": dist_est_along_thrust(dist_est, r),
-        "dist_est_rate": dist_est_along_thrust(rate, r), "dist_est_vec": dist_est_force(dist_est, r),
-        "dist_est_rate_vec": dist_est_force(rate, r), "load_mass_ctrl": load_mass, "pos_err": pos_err,
-    }
+    return (t, i.cm_pos_err, i.cm_vel_err, i.acc_cmd, i.thrust_dir_err, i.link_err, i.link_rate_err, i.lyap_cm,
+            i.lyap_rate_cm, i.lyap_link, i.lyap_rate_link, dist_est_along_thrust(i.est_input, r), i.thrust_acc,
+            dist_est_along_thrust(dist_est, r), dist_est_along_thrust(rate, r), dist_est_force(dist_est, r),
+            dist_est_force(rate, r), load_mass, pos_err)
 
 
 def _plain(value: Any) -> Any:
@@ -168,22 +155,26 @@ class RunLog:
         self, t: float, tick: str, state: VehicleState, ref: RefSample, out: ControlOutput,
         dist_est: DistEst, controller_load_mass: float, applied: Command | None = None,
     ) -> None:
-        w = self.writer
-        w.write(ch.STATE, t, state_record(t, state))
-        w.write(ch.REFERENCE, t, reference_record(t, ref))
-        w.write(ch.COMMAND, t, command_record(t, tick, out.command))
-        if applied is not None:
-            w.write(ch.COMMAND_APPLIED, t, command_record(t, tick, applied))
         q, p = state.quad_pos, ref.quad_pos[0]
         err = ((q[0] - p[0]) ** 2 + (q[1] - p[1]) ** 2 + (q[2] - p[2]) ** 2) ** 0.5
-        w.write(ch.INTERNALS, t, internals_record(t, state, out, dist_est, controller_load_mass, err))
+        internals = (ch.INTERNALS, internals_values(t, state, out, dist_est, controller_load_mass, err))
+        state_ = (ch.STATE, state_values(t, state))
+        reference = (ch.REFERENCE, reference_values(t, ref))
+        command = (ch.COMMAND, command_values(t, tick, out.command))
+        if applied is None:
+            self.writer.write_tick(t, (state_, reference, command, internals))
+        else:
+            applied_ = (ch.COMMAND_APPLIED, command_values(t, tick, applied))
+            self.writer.write_tick(t, (state_, reference, command, applied_, internals))
 
     def on_truth(self, t: float, truth: Truth, estimate: VehicleState | None = None) -> None:
         """The true state on ``/vehicle/truth`` and, when given, the estimate of the same instant on
         ``/vehicle/state`` (an autopilot flying the simulator: the bridge's log), at ``t``."""
-        if estimate is not None:
-            self.writer.write(ch.STATE, t, state_record(t, estimate))
-        self.writer.write(ch.TRUTH, t, truth_record(t, truth))
+        truth_ = (ch.TRUTH, truth_values(t, truth))
+        if estimate is None:
+            self.writer.write_tick(t, (truth_,))
+        else:
+            self.writer.write_tick(t, ((ch.STATE, state_values(t, estimate)), truth_))
 
     def on_event(self, event: MissionEvent) -> None:
         """An :data:`aeromanip.mission.events.EventSink`: the event on ``/mission/events``."""

@@ -41,9 +41,10 @@ def records(spec: ch.Channel) -> st.SearchStrategy[dict[str, Any]]:
 def test_packer_writes_what_the_protobuf_library_serializes(topic: str, data: st.DataObject) -> None:
     spec = ch.CHANNELS[topic]
     record = data.draw(records(spec))
+    values = tuple(record[f.name] for f in spec.wire_fields)
     message = schemas.message_class(spec.schema_name)(**record)
-    assert wire.PACKERS[topic](record) == message.SerializeToString()
-    back = schemas.message_class(spec.schema_name).FromString(wire.PACKERS[topic](record))
+    assert wire.PACKERS[topic](values) == message.SerializeToString()
+    back = schemas.message_class(spec.schema_name).FromString(wire.PACKERS[topic](values))
     for f in spec.wire_fields:
         if f.is_float:
             got = list(getattr(back, f.name)) if f.length else [getattr(back, f.name)]

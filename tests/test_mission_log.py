@@ -236,7 +236,12 @@ def test_replay_export_gives_back_what_the_run_computed(logged: Logged, tmp_path
         assert cells(row, "cm_pos_err") == list(i.cm_pos_err) and cells(row, "acc_cmd") == list(i.acc_cmd)
         assert cells(row, "thrust_dir_cmd") == list(i.thrust_dir_cmd)  # derived by the reader, to the bit
         assert num(row["link_err"]) == i.link_err and num(row["lyap_cm"]) == i.lyap_cm
+        assert cells(row, "cm_vel_err") == list(i.cm_vel_err) and cells(row, "link_rate_err") == list(i.link_rate_err)
+        assert num(row["thrust_dir_err"]) == i.thrust_dir_err and num(row["thrust_acc"]) == i.thrust_acc
+        assert [num(row[n]) for n in ("lyap_rate_cm", "lyap_link", "lyap_rate_link")] == [
+            i.lyap_rate_cm, i.lyap_link, i.lyap_rate_link]
         r = k.state.thrust_dir
+        assert num(row["est_input"]) == dist_est_along_thrust(i.est_input, r)
         assert num(row["dist_est"]) == dist_est_along_thrust(k.dist_est, r)
         assert num(row["dist_est_rate"]) == dist_est_along_thrust(k.out.dist_est_rate, r)
         assert cells(row, "dist_est_vec") == list(dist_est_force(k.dist_est, r))
