@@ -199,3 +199,19 @@ def test_events_get_defaults_and_writes_after_close_fail(tmp_path: Path) -> None
             {"t": 2.0, "kind": "failsafe", "phase": "land", "task": None, "data": {"why": "x"}},
         ]
         assert r.summary is None
+
+
+def test_a_tick_is_written_up_to_its_bad_record(tmp_path: Path) -> None:
+    """``write_tick`` logs what ``write`` would for each record, and on a bad record raises after
+    logging the ones before it."""
+    path = tmp_path / "tick.mcap"
+    recs = tick_records(0.5)
+    state = tuple(recs[ch.STATE][f.name] for f in ch.CHANNELS[ch.STATE].wire_fields)
+    command = tuple(recs[ch.COMMAND][f.name] for f in ch.CHANNELS[ch.COMMAND].wire_fields)
+    with LogWriter(path) as log:
+        log.write_tick(0.5, [(ch.STATE, state), (ch.COMMAND, command)])
+        with pytest.raises(ValueError, match="/command"):
+            log.write_tick(0.6, [(ch.STATE, (0.6, *state[1:])), (ch.COMMAND, (0.6, *command[1:-1]))])
+    with LogReader(path) as back:
+        assert [r["t"] for r in back.records(ch.STATE)] == [0.5, 0.6]
+        assert back.records(ch.COMMAND) == [recs[ch.COMMAND]]

@@ -20,6 +20,7 @@ from typing import Any
 from aeromanip.controller.compensation import CompensationParams, Compensator
 from aeromanip.controller.decoupled import DecoupledController
 from aeromanip.controller.types import DistEst
+from aeromanip.logs.anatomy import anatomy
 from aeromanip.mission.loop import LoopTiming, compensated_tick
 from aeromanip.mission.mission_file import example_path, load_example
 from aeromanip.mission.run_log import RunLog
@@ -145,9 +146,12 @@ class _TimedLog:
 def log_bench(example: str = "pick-and-place", repeats: int = 3) -> dict[str, float]:
     """The example flown with its log as ``aeromanip run --example EXAMPLE`` writes it: the log's
     size per simulated minute and the time spent in the log (records built and written, events,
-    close) per control tick, wall and CPU of the loop's thread, medians over ``repeats`` runs."""
+    close) per control tick, wall and CPU of the loop's thread, medians over ``repeats`` runs. The
+    loop thread's CPU does not include zstd, which compresses in the writer's background thread:
+    ``log_zstd_cpu_us_per_tick_median`` is that work, measured by compressing the log's chunks
+    again at the same level (:func:`aeromanip.logs.anatomy.anatomy`)."""
     mission = load_example(example)
-    sizes, walls, cpus = [], [], []
+    sizes, walls, cpus, zstd_cpus = [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(repeats):
             path = Path(tmp) / f"{i}.mcap"
@@ -158,9 +162,11 @@ def log_bench(example: str = "pick-and-place", repeats: int = 3) -> dict[str, fl
             sizes.append(os.path.getsize(path) / 1e6 * 60.0 / result.summary["sim_time_s"])
             walls.append(timed.wall / timed.ticks)
             cpus.append(timed.cpu / timed.ticks)
+            zstd_cpus.append(anatomy(path).compress_cpu_s / timed.ticks)
     return {"log_mb_per_sim_minute_median": statistics.median(sizes),
             "log_writer_us_per_tick_median": statistics.median(walls) * 1e6,
-            "log_writer_cpu_us_per_tick_median": statistics.median(cpus) * 1e6}
+            "log_writer_cpu_us_per_tick_median": statistics.median(cpus) * 1e6,
+            "log_zstd_cpu_us_per_tick_median": statistics.median(zstd_cpus) * 1e6}
 
 
 def run_bench(repeats: int = 3, baseline_repeats: int = 1) -> dict[str, float]:
