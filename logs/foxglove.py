@@ -4,20 +4,24 @@ well-known messages.
 The 3D channels use Foxglove's official protobuf schemas as the SDK ships them
 (``foxglove.FrameTransforms``, ``foxglove.SceneUpdate``): the SDK's message classes build and
 encode the messages, and give the schema records (a ``FileDescriptorSet`` each). The helpers here
-only shorten the construction of the primitives this package draws. The log writer and the live
-view both send through :func:`log_channels`.
+only shorten the construction of the primitives this package draws, except that ``/tf`` and
+``/scene`` of each 20 Hz instant are packed directly (:func:`tf_bytes`, :func:`scene_bytes`: the
+SDK's bytes, without its objects). The log writer and the live view both send through
+:func:`log_channels`.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import struct
+from collections.abc import Callable, Sequence
 from functools import cache
 from typing import Any
 
 import foxglove
 from aeromanip.logs import channels as ch
 from aeromanip.logs import schemas
+from aeromanip.logs.wire import varint
 from foxglove.messages import (
     Color,
     CubePrimitive,
@@ -180,8 +184,93 @@ def box_edges(lo: Vec, hi: Vec) -> list[Point3]:
     return out
 
 
+# -- the 20 Hz messages without message objects ------------------------------------------------
+#
+# /tf and /scene take ~20 SDK objects an instant, which on the control loop's thread (caches cold
+# from the controller's work) cost ~60 us an instant, a fifth of the writer's time. When none of
+# their numbers is 0.0 (proto3 leaves a 0.0 out, so then the layout is fixed) their bytes are
+# packed here, one struct call per point, exactly as the SDK's encode() writes them (fields in
+# number order; the tests compare the bytes); otherwise (None) the caller builds them with the SDK.
+
+_POINT = struct.Struct("<BdBdBd")  # Vector3 / Point3: x, y, z (fields 1-3, 64-bit)
+_QUAT = struct.Struct("<BdBdBdBd")  # Quaternion: x, y, z, w
+
+
+def _point(v: Vec) -> bytes:
+    return _POINT.pack(0x09, v[0], 0x11, v[1], 0x19, v[2])
+
+
+def _field(key: int, body: bytes) -> bytes:
+    """A length-delimited field: its key (one byte), the body's length, the body."""
+    n = len(body)
+    return bytes((key, n)) + body if n < 0x80 else bytes((key,)) + varint(n) + body
+
+
+def _stamp(ns: int) -> bytes:
+    """The ``timestamp`` field (1) of a FrameTransform or a SceneEntity."""
+    sec, nsec = divmod(ns, 1_000_000_000)
+    return _field(0x0A, (b"\x08" + varint(sec) if sec else b"") + (b"\x10" + varint(nsec) if nsec else b""))
+
+
+def _sdk_bytes(build: Callable[[], Any]) -> bytes:
+    return bytes(build().encode())
+
+
+_WORLD = _field(0x12, b"world")
+_QUAD_CHILD, _LOAD_CHILD = _field(0x1A, b"quad"), _field(0x1A, b"load")
+_IDENTITY_ROTATION = _field(0x2A, b"\x21" + struct.pack("<d", 1.0))
+_IDENTITY_ORIENTATION = _field(0x12, b"\x21" + struct.pack("<d", 1.0))
+
+
+def tf_bytes(ns: int, quad: Vec, rotation: Sequence[float], load: Vec) -> bytes | None:
+    """``/tf`` (``FrameTransforms``: world -> quad at ``quad`` with ``rotation``, world -> load at
+    ``load``, both at ``ns``, as :func:`frame_transform` builds them); None when a number is 0.0."""
+    if 0.0 in quad or 0.0 in rotation or 0.0 in load:
+        return None
+    stamp = _stamp(ns)
+    q = rotation
+    to_quad = (stamp + _WORLD + _QUAD_CHILD + _field(0x22, _point(quad))
+               + _field(0x2A, _QUAT.pack(0x09, q[0], 0x11, q[1], 0x19, q[2], 0x21, q[3])))
+    to_load = stamp + _WORLD + _LOAD_CHILD + _field(0x22, _point(load)) + _IDENTITY_ROTATION
+    return _field(0x0A, to_quad) + _field(0x0A, to_load)
+
+
+@cache
+def _line_parts(thickness: float, rgba: Rgba) -> tuple[bytes, bytes]:
+    """What a LINE_STRIP of :func:`lines` writes before its points, and after them (the colour)."""
+    head = _sdk_bytes(lambda: LinePrimitive(type=LinePrimitiveLineType.LineStrip, pose=_ORIGIN, thickness=thickness,
+                                            scale_invariant=False, points=[]))
+    return head, _field(0x32, _sdk_bytes(lambda: color(rgba)))
+
+
+@cache
+def _sphere_tail(diameter: float, rgba: Rgba) -> bytes:
+    """What a sphere of :func:`sphere` writes after its pose: its size and colour."""
+    return _field(0x12, _sdk_bytes(lambda: _size(diameter))) + _field(0x1A, _sdk_bytes(lambda: color(rgba)))
+
+
+def scene_bytes(ns: int, frame_id: str, line_id: str, line: Sequence[Vec], thickness: float, line_rgba: Rgba,
+                sphere_id: str, sphere_at: Vec | None, diameter: float, sphere_rgba: Rgba) -> bytes | None:
+    """A ``SceneUpdate`` of two entities at ``ns`` in ``frame_id``, as the SDK encodes them: a
+    LINE_STRIP through ``line`` (as :func:`lines`) and, unless ``sphere_at`` is None, a sphere there
+    (as :func:`sphere`); None when a number is 0.0."""
+    if any(0.0 in p for p in line) or (sphere_at is not None and 0.0 in sphere_at):
+        return None
+    stamp = _stamp(ns)
+    frame = _field(0x12, frame_id.encode())
+    head, tail = _line_parts(thickness, line_rgba)
+    body = head + b"".join(_field(0x2A, _point(p)) for p in line) + tail
+    out = _field(0x12, stamp + frame + _field(0x1A, line_id.encode()) + _field(0x5A, body))
+    if sphere_at is not None:
+        sphere_pose = _field(0x0A, _field(0x0A, _point(sphere_at)) + _IDENTITY_ORIENTATION)
+        body = sphere_pose + _sphere_tail(diameter, sphere_rgba)
+        out += _field(0x12, stamp + frame + _field(0x1A, sphere_id.encode()) + _field(0x4A, body))
+    return out
+
+
 __all__ = [
     "FRAME_TRANSFORMS", "IDENTITY_Q", "SCENE_UPDATE", "FrameTransforms", "SceneEntity", "SceneUpdate", "box_edges",
     "color", "log_channels", "cube", "disc", "frame_transform", "frame_transforms_schema", "lines", "point3", "pose",
-    "quaternion_from_matrix", "scene_update_schema", "sphere", "text", "timestamp", "vector3",
+    "quaternion_from_matrix", "scene_bytes", "scene_update_schema", "sphere", "text", "tf_bytes", "timestamp",
+    "vector3",
 ]

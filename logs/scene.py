@@ -140,9 +140,11 @@ class SceneDeriver:
             q = fg.quaternion_from_matrix(attitude)
         except (ValueError, ZeroDivisionError, TypeError):
             q = fg.IDENTITY_Q
-        tf = fg.FrameTransforms(transforms=[fg.frame_transform(ns, "world", "quad", quad, q),
-                                            fg.frame_transform(ns, "world", "load", load)])
-        out.append((TF, ns, tf.encode()))
+        tf = fg.tf_bytes(ns, quad, q, load)
+        if tf is None:
+            tf = fg.FrameTransforms(transforms=[fg.frame_transform(ns, "world", "quad", quad, q),
+                                                fg.frame_transform(ns, "world", "load", load)]).encode()
+        out.append((TF, ns, tf))
         self._due_ns = ns
         return out
 
@@ -163,14 +165,17 @@ class SceneDeriver:
             return []
         self._due_ns = None
         quad, load = self._state
-        stamp = fg.timestamp(ns)
-        entities = [fg.SceneEntity(timestamp=stamp, frame_id="world", id="link",
-                                   lines=[fg.lines([fg.point3(quad), fg.point3(load)], 0.01, _LINK_RGBA)])]
-        if self._reference is not None:
-            entities.append(fg.SceneEntity(timestamp=stamp, frame_id="world", id="setpoint",
-                                           spheres=[fg.sphere(self._reference, SETPOINT_DIAMETER,
-                                                              _REF_RGBA)]))
-        out: list[Derived] = [(SCENE, ns, fg.SceneUpdate(entities=entities).encode())]
+        scene = fg.scene_bytes(ns, "world", "link", (quad, load), 0.01, _LINK_RGBA, "setpoint", self._reference,
+                               SETPOINT_DIAMETER, _REF_RGBA)
+        if scene is None:
+            stamp = fg.timestamp(ns)
+            entities = [fg.SceneEntity(timestamp=stamp, frame_id="world", id="link",
+                                       lines=[fg.lines([fg.point3(quad), fg.point3(load)], 0.01, _LINK_RGBA)])]
+            if self._reference is not None:
+                entities.append(fg.SceneEntity(timestamp=stamp, frame_id="world", id="setpoint",
+                                               spheres=[fg.sphere(self._reference, SETPOINT_DIAMETER, _REF_RGBA)]))
+            scene = fg.SceneUpdate(entities=entities).encode()
+        out: list[Derived] = [(SCENE, ns, scene)]
         if self._static_dirty or ns >= self._next_static_ns:
             out.append((SCENE_WORLD, ns, self._world_update(ns)))
             self._static_dirty = False

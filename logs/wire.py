@@ -41,6 +41,11 @@ def _varint(value: int) -> list[int]:
             return out
 
 
+def varint(value: int) -> bytes:
+    """The protobuf base-128 varint of a non-negative integer."""
+    return bytes(_varint(value))
+
+
 def packable(spec: ch.Channel) -> bool:
     """Whether :func:`packer` handles ``spec`` (fixed fields only)."""
     return bool(spec.fields) and all(
@@ -84,4 +89,4 @@ PACKERS: dict[str, Packer] = {topic: packer(spec) for topic, spec in ch.CHANNELS
 """The packing function of every fixed-layout channel, by topic."""
 
 
-__all__ = ["PACKERS", "Packer", "packable", "packer"]
+__all__ = ["PACKERS", "Packer", "packable", "packer", "varint"]

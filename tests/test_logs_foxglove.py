@@ -18,6 +18,8 @@ from aeromanip.logs.synthetic import write_synthetic_log
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf import descriptor_pb2
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from mcap.reader import make_reader
 from scipy.spatial.transform import Rotation
 
@@ -149,3 +151,40 @@ def test_path_trail_stays_bounded_and_keeps_its_ends() -> None:
     assert trail.points[0] == (0.0, 0.0, 0.0)
     assert trail.points[-1][0] > 99.0 - 2 * trail.spacing
     assert all(x * 1024 == round(x * 1024) for p in trail.points for x in p)  # binary fractions
+
+
+_coordinate = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=64),
+                        st.sampled_from([0.0, -0.0, 1.0, 5e-324]))
+_vec = st.tuples(_coordinate, _coordinate, _coordinate)
+_ns = st.one_of(st.sampled_from([0, 1, 999_999_999, 10**9, 10**9 + 1]), st.integers(0, 2**40))
+
+
+@settings(max_examples=300, deadline=None)
+@given(ns=_ns, quad=_vec, load=_vec, rotation=st.tuples(_coordinate, _coordinate, _coordinate, _coordinate))
+def test_tf_packed_directly_is_what_the_sdk_encodes(ns: int, quad: tuple[float, float, float],
+                                                    load: tuple[float, float, float],
+                                                    rotation: tuple[float, float, float, float]) -> None:
+    sdk = fg.FrameTransforms(transforms=[fg.frame_transform(ns, "world", "quad", quad, rotation),
+                                         fg.frame_transform(ns, "world", "load", load)]).encode()
+    packed = fg.tf_bytes(ns, quad, rotation, load)
+    has_zero = 0.0 in (*quad, *rotation, *load)
+    assert (packed is None) == has_zero
+    assert packed is None or packed == sdk
+
+
+@settings(max_examples=300, deadline=None)
+@given(ns=_ns, a=_vec, b=_vec, at=st.one_of(st.none(), _vec))
+def test_scene_packed_directly_is_what_the_sdk_encodes(ns: int, a: tuple[float, float, float],
+                                                       b: tuple[float, float, float],
+                                                       at: tuple[float, float, float] | None) -> None:
+    stamp = fg.timestamp(ns)
+    entities = [fg.SceneEntity(timestamp=stamp, frame_id="world", id="link",
+                               lines=[fg.lines([fg.point3(a), fg.point3(b)], 0.01, (0.3, 0.3, 0.3, 1.0))])]
+    if at is not None:
+        entities.append(fg.SceneEntity(timestamp=stamp, frame_id="world", id="setpoint",
+                                       spheres=[fg.sphere(at, 0.06, (0.1, 0.7, 0.3, 0.8))]))
+    sdk = fg.SceneUpdate(entities=entities).encode()
+    packed = fg.scene_bytes(ns, "world", "link", (a, b), 0.01, (0.3, 0.3, 0.3, 1.0), "setpoint", at, 0.06,
+                            (0.1, 0.7, 0.3, 0.8))
+    assert (packed is None) == (0.0 in (*a, *b, *(at or ())))
+    assert packed is None or packed == sdk
