@@ -268,9 +268,45 @@ def scene_bytes(ns: int, frame_id: str, line_id: str, line: Sequence[Vec], thick
     return out
 
 
+_POINT_KEYS = (b"\x09", b"\x11", b"\x19")
+_pack_double = struct.Struct("<d").pack
+
+
+def point3_field(v: Vec) -> bytes:
+    """A ``Point3`` as an element of ``LinePrimitive.points`` (field 5), as the SDK writes it (a
+    coordinate equal to 0.0 left out)."""
+    return _field(0x2A, b"".join(k + _pack_double(c) for k, c in zip(_POINT_KEYS, v, strict=True) if c != 0.0))
+
+
+def line_strip_bytes(point_fields: bytes, thickness: float, rgba: Rgba) -> bytes:
+    """The ``LinePrimitive`` of :func:`lines` (a LINE_STRIP) through the points ``point_fields``
+    (:func:`point3_field` each, concatenated)."""
+    head, tail = _line_parts(thickness, rgba)
+    return head + point_fields + tail
+
+
+def entity_rest(frame_id: str, entity_id: str, *, frame_locked: bool = False, **primitives: Any) -> bytes:
+    """A ``SceneEntity`` without its timestamp, encoded by the SDK (see :func:`entity_field`)."""
+    return _sdk_bytes(lambda: SceneEntity(frame_id=frame_id, id=entity_id, frame_locked=frame_locked, **primitives))
+
+
+def entity_field(ns: int, rest: bytes) -> bytes:
+    """An element of ``SceneUpdate.entities`` (field 2): the entity ``rest`` (:func:`entity_rest`, or
+    the same fields packed) with its timestamp ``ns``. The timestamp is field 1, so it comes first
+    and the bytes are the SDK's for the whole entity. A ``SceneUpdate`` without deletions is its
+    entities' fields concatenated."""
+    return _field(0x12, _stamp(ns) + rest)
+
+
+def entity_rest_of_line(frame_id: str, entity_id: str, line: bytes) -> bytes:
+    """:func:`entity_rest` of an entity holding one line (:func:`line_strip_bytes`)."""
+    return _field(0x12, frame_id.encode()) + _field(0x1A, entity_id.encode()) + _field(0x5A, line)
+
+
 __all__ = [
     "FRAME_TRANSFORMS", "IDENTITY_Q", "SCENE_UPDATE", "FrameTransforms", "SceneEntity", "SceneUpdate", "box_edges",
-    "color", "log_channels", "cube", "disc", "frame_transform", "frame_transforms_schema", "lines", "point3", "pose",
+    "color", "entity_field", "entity_rest", "entity_rest_of_line", "log_channels", "cube", "disc", "frame_transform",
+    "frame_transforms_schema", "line_strip_bytes", "lines", "point3", "point3_field", "pose",
     "quaternion_from_matrix", "scene_bytes", "scene_update_schema", "sphere", "text", "tf_bytes", "timestamp",
     "vector3",
 ]

@@ -81,7 +81,7 @@ class PathTrail:
     spacing: float = 0.02
     max_points: int = 500
     points: list[Vec3] = field(default_factory=list)
-    _drawn: list[Any] = field(default_factory=list, repr=False)
+    _drawn: list[bytes] = field(default_factory=list, repr=False)
 
     def add(self, p: Sequence[float]) -> None:
         if not all(abs(c) < _FAR for c in p):  # also False for NaN: such points are not drawn
@@ -91,15 +91,16 @@ class PathTrail:
         q = PATH_QUANTUM
         point = (round(p[0] / q) * q, round(p[1] / q) * q, round(p[2] / q) * q)
         self.points.append(point)
-        self._drawn.append(fg.point3(point))
+        self._drawn.append(fg.point3_field(point))
         if len(self.points) > self.max_points:
             self.points = self.points[::2]
             self._drawn = self._drawn[::2]
             self.spacing *= 2.0
 
     @property
-    def drawn(self) -> list[Any]:
-        """The points as Foxglove ``Point3`` messages (built once per point)."""
+    def drawn(self) -> list[bytes]:
+        """The points as encoded ``LinePrimitive.points`` (:func:`logs.foxglove.point3_field`, each
+        encoded once)."""
         return self._drawn
 
 
@@ -124,6 +125,9 @@ class SceneDeriver:
         self.event_markers: list[SceneMarker] = []
         self.geofence = geofence
         self._world = self._fixed_entities()
+        self._world_rest = [fg.entity_rest(frame, eid, frame_locked=frame != "world", **prims)
+                            for eid, frame, prims in self._world]  # encoded once: they never change
+        self._markers_rest: tuple[int, bytes] = (0, b"")  # (markers, the entity) of the grasps and releases
 
     def on_state(self, ns: int, quad: Sequence[float], load: Sequence[float],
                  attitude: Sequence[float]) -> list[Derived]:
@@ -243,15 +247,18 @@ class SceneDeriver:
                 "texts": [self._label(m) for m in markers]}
 
     def _world_update(self, ns: int) -> bytes:
-        stamp = fg.timestamp(ns)
-        entities = [fg.SceneEntity(timestamp=stamp, frame_id=frame, id=eid, frame_locked=frame != "world", **prims)
-                    for eid, frame, prims in self._world]
+        """The ``/scene/world`` message at ``ns``: the entities encoded once (the fixed ones, the
+        markers since the last grasp or release, each path point), each with the timestamp."""
+        rests = list(self._world_rest)
         if self.event_markers:
-            entities.append(fg.SceneEntity(timestamp=stamp, frame_id="world", id="grasps_releases",
-                                           **self._marker_primitives(self.event_markers)))
+            count, rest = self._markers_rest
+            if count != len(self.event_markers):
+                rest = fg.entity_rest("world", "grasps_releases", **self._marker_primitives(self.event_markers))
+                self._markers_rest = (len(self.event_markers), rest)
+            rests.append(rest)
         for eid, trail, rgba in (("reference_path", self._ref_path, _REF_RGBA),
                                  ("flown_path", self._quad_path, _PATH_RGBA)):
             if len(trail.points) >= 2:
-                entities.append(fg.SceneEntity(timestamp=stamp, frame_id="world", id=eid,
-                                               lines=[fg.lines(trail.drawn, 0.01, rgba)]))
-        return fg.SceneUpdate(entities=entities).encode()
+                line = fg.line_strip_bytes(b"".join(trail.drawn), 0.01, rgba)
+                rests.append(fg.entity_rest_of_line("world", eid, line))
+        return b"".join(fg.entity_field(ns, rest) for rest in rests)

@@ -13,7 +13,7 @@ import pytest
 from aeromanip.logs import channels as ch
 from aeromanip.logs import foxglove as fg
 from aeromanip.logs.reader import LogReader
-from aeromanip.logs.scene import Geofence, PathTrail, SceneMarker
+from aeromanip.logs.scene import Geofence, PathTrail, SceneDeriver, SceneMarker
 from aeromanip.logs.synthetic import write_synthetic_log
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
@@ -188,3 +188,31 @@ def test_scene_packed_directly_is_what_the_sdk_encodes(ns: int, a: tuple[float, 
                             (0.1, 0.7, 0.3, 0.8))
     assert (packed is None) == (0.0 in (*a, *b, *(at or ())))
     assert packed is None or packed == sdk
+
+
+def test_the_world_update_is_what_the_sdk_encodes() -> None:
+    """``/scene/world`` is assembled from entities encoded once; its bytes are those of the whole
+    update built and encoded by the SDK (paths through 0.0 coordinates and grasp markers included)."""
+    scene = SceneDeriver(20.0, markers=MARKERS, geofence=FENCE)
+    ident = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    for k in range(400):
+        ns = k * 10_000_000
+        quad = (0.0 if k < 50 else 0.01 * k, 0.5 * math.sin(k / 40), 0.45 + 0.002 * k)
+        load = (quad[0], quad[1], quad[2] - 0.35)
+        scene.on_state(ns, quad, load, ident)
+        scene.on_reference(ns, (quad[0], 0.0, quad[2]))
+        if k in (150, 300):
+            scene.on_event({"kind": "grasp_result" if k == 150 else "release", "task": 0, "data": {"success": True}})
+    ns = 4_000_000_001
+    stamp = fg.timestamp(ns)
+    entities = [fg.SceneEntity(timestamp=stamp, frame_id=frame, id=eid, frame_locked=frame != "world", **prims)
+                for eid, frame, prims in scene._world]
+    entities.append(fg.SceneEntity(timestamp=stamp, frame_id="world", id="grasps_releases",
+                                   **scene._marker_primitives(scene.event_markers)))
+    for eid, trail, rgba in (("reference_path", scene._ref_path, (0.1, 0.7, 0.3, 0.8)),
+                             ("flown_path", scene._quad_path, (0.15, 0.35, 0.85, 0.6))):
+        assert len(trail.points) >= 2
+        entities.append(fg.SceneEntity(timestamp=stamp, frame_id="world", id=eid,
+                                       lines=[fg.lines([fg.point3(p) for p in trail.points], 0.01, rgba)]))
+    assert len(scene.event_markers) == 2
+    assert scene._world_update(ns) == fg.SceneUpdate(entities=entities).encode()
