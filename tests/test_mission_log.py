@@ -22,12 +22,14 @@ from aeromanip.controller.types import Command, RefSample, VehicleState
 from aeromanip.logs import channels as ch
 from aeromanip.logs.errors import LogError
 from aeromanip.logs.reader import LogReader
+from aeromanip.logs.writer import LogWriter
 from aeromanip.mission.app.cli import main as aeromanip_main
 from aeromanip.mission.events import MissionEvent
 from aeromanip.mission.mission_file import example_path, load_example
 from aeromanip.mission.mission_model import Mission
 from aeromanip.mission.run_log import RunLog
 from aeromanip.mission.runner import MissionResult, run_mission
+from aeromanip.vehicles.bridge.physics import Truth
 from flights import Tick, TickLog
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
@@ -395,3 +397,31 @@ def test_sigkilled_run_is_recovered_up_to_the_last_second(logged: Logged, tmp_pa
     assert last <= killed.killed_at + 0.2
     assert last >= killed.killed_at - FLUSH_INTERVAL - 0.5, (last, killed.killed_at)
     assert events[0]["kind"] == "phase" and events[0]["phase"] == "takeoff"
+
+
+def test_the_bridge_logs_the_truth_with_the_estimate_of_the_same_instant(tmp_path: Path) -> None:
+    """``RunLog.on_truth`` (the autopilot-in-the-loop bridge): ``/vehicle/truth`` field by field as
+    the truth has it, and the estimate of that instant on ``/vehicle/state``."""
+    def state(k: int) -> VehicleState:
+        c, s = math.cos(0.1 * k), math.sin(0.1 * k)
+        return VehicleState((0.1 * k, 0.2, 1.0 + k), (0.3, -0.1 * k, 0.0), (0.1 * k, 0.2, 0.65 + k), (0.3, 0.0, -0.1),
+                            ((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0)))
+
+    truths = [Truth(0.01 * k, state(k), (0.01, -0.02 * k, 0.03), (0.1, 0.2, 9.8 + k), 0.055 + k, None, k == 0,
+                    (3.5, 3.6, 3.7, 3.8 + k)) for k in range(3)]
+    log = RunLog(LogWriter(tmp_path / "bridge.mcap"))
+    for k, truth in enumerate(truths):
+        log.on_truth(truth.t, truth, state(k + 10) if k else None)
+    log.close(None)
+    with LogReader(tmp_path / "bridge.mcap") as back:
+        got = back.records(ch.TRUTH)
+        estimates = back.records(ch.STATE)
+    assert len(got) == 3 and [e["t"] for e in estimates] == [0.01, 0.02]
+    for r, truth in zip(got, truths, strict=True):
+        s = truth.state
+        assert r["t"] == truth.t and r["quad_pos"] == list(s.quad_pos) and r["load_vel"] == list(s.load_vel)
+        assert r["attitude"] == [x for row in s.attitude for x in row]
+        assert r["body_rate"] == list(truth.body_rate) and r["specific_force"] == list(truth.specific_force)
+        assert r["thrust"] == sum(truth.rotor_thrusts) and r["load_mass"] == truth.load_mass
+        assert r["resting"] == (1.0 if truth.resting else 0.0)
+    assert estimates[1]["quad_pos"] == list(state(12).quad_pos)
