@@ -81,7 +81,7 @@ class PathTrail:
     spacing: float = 0.02
     max_points: int = 500
     points: list[Vec3] = field(default_factory=list)
-    _drawn: list[Any] = field(default_factory=list, repr=False)
+    _drawn: list[bytes] = field(default_factory=list, repr=False)
 
     def add(self, p: Sequence[float]) -> None:
         if not all(abs(c) < _FAR for c in p):  # also False for NaN: such points are not drawn
@@ -91,15 +91,16 @@ class PathTrail:
         q = PATH_QUANTUM
         point = (round(p[0] / q) * q, round(p[1] / q) * q, round(p[2] / q) * q)
         self.points.append(point)
-        self._drawn.append(fg.point3(point))
+        self._drawn.append(fg.point3_field(point))
         if len(self.points) > self.max_points:
             self.points = self.points[::2]
             self._drawn = self._drawn[::2]
             self.spacing *= 2.0
 
     @property
-    def drawn(self) -> list[Any]:
-        """The points as Foxglove ``Point3`` messages (built once per point)."""
+    def drawn(self) -> list[bytes]:
+        """The points as encoded ``LinePrimitive.points`` (:func:`logs.foxglove.point3_field`, each
+        encoded once)."""
         return self._drawn
 
 
@@ -116,41 +117,48 @@ class SceneDeriver:
         self._next_static_ns = 0
         self._due_ns: int | None = None
         self._static_dirty = True
-        self._reference: Mapping[str, Any] | None = None
-        self._state: Mapping[str, Any] | None = None
+        self._reference: Sequence[float] | None = None  # the latest reference position P*
+        self._state: tuple[Sequence[float], Sequence[float]] | None = None  # the latest (P, p)
         self._ref_path = PathTrail()
         self._quad_path = PathTrail()
         self.markers: list[SceneMarker] = list(markers)
         self.event_markers: list[SceneMarker] = []
         self.geofence = geofence
         self._world = self._fixed_entities()
+        self._world_rest = [fg.entity_rest(frame, eid, frame_locked=frame != "world", **prims)
+                            for eid, frame, prims in self._world]  # encoded once: they never change
+        self._markers_rest: tuple[int, bytes] = (0, b"")  # (markers, the entity) of the grasps and releases
 
-    def on_state(self, ns: int, record: Mapping[str, Any]) -> list[Derived]:
-        """The derived messages due at ``ns``: ``/tf`` at a decimation instant (the scene of the
-        instant follows with the reference record of the same time; see :meth:`on_reference`)."""
+    def on_state(self, ns: int, quad: Sequence[float], load: Sequence[float],
+                 attitude: Sequence[float]) -> list[Derived]:
+        """The derived messages due at ``ns`` of a state record (quadrotor and load positions, the
+        attitude row-major): ``/tf`` at a decimation instant (the scene of the instant follows with
+        the reference record of the same time; see :meth:`on_reference`)."""
         out = self._pending_scene()
-        self._state = record
+        self._state = (quad, load)
         if ns < self._next_ns:
             return out
         self._next_ns = (ns // self._period_ns + 1) * self._period_ns
-        quad, load = record["quad_pos"], record["load_pos"]
         self._quad_path.add(quad)
         try:
-            q = fg.quaternion_from_matrix(record["attitude"])
+            q = fg.quaternion_from_matrix(attitude)
         except (ValueError, ZeroDivisionError, TypeError):
             q = fg.IDENTITY_Q
-        tf = fg.FrameTransforms(transforms=[fg.frame_transform(ns, "world", "quad", quad, q),
-                                            fg.frame_transform(ns, "world", "load", load)])
-        out.append((TF, ns, tf.encode()))
+        tf = fg.tf_bytes(ns, quad, q, load)
+        if tf is None:
+            tf = fg.FrameTransforms(transforms=[fg.frame_transform(ns, "world", "quad", quad, q),
+                                                fg.frame_transform(ns, "world", "load", load)]).encode()
+        out.append((TF, ns, tf))
         self._due_ns = ns
         return out
 
-    def on_reference(self, ns: int, record: Mapping[str, Any]) -> list[Derived]:
-        """The scene of a decimation instant, once its reference (logged after its state) is in."""
-        self._reference = record
+    def on_reference(self, ns: int, quad: Sequence[float]) -> list[Derived]:
+        """The scene of a decimation instant, once its reference (its position P*, logged after the
+        state) is in."""
+        self._reference = quad
         if self._due_ns is None or ns != self._due_ns:
             return []
-        self._ref_path.add(record["quad_pos"])
+        self._ref_path.add(quad)
         return self._pending_scene()
 
     def _pending_scene(self) -> list[Derived]:
@@ -160,15 +168,18 @@ class SceneDeriver:
         if ns is None or self._state is None:
             return []
         self._due_ns = None
-        quad, load = self._state["quad_pos"], self._state["load_pos"]
-        stamp = fg.timestamp(ns)
-        entities = [fg.SceneEntity(timestamp=stamp, frame_id="world", id="link",
-                                   lines=[fg.lines([fg.point3(quad), fg.point3(load)], 0.01, _LINK_RGBA)])]
-        if self._reference is not None:
-            entities.append(fg.SceneEntity(timestamp=stamp, frame_id="world", id="setpoint",
-                                           spheres=[fg.sphere(self._reference["quad_pos"], SETPOINT_DIAMETER,
-                                                              _REF_RGBA)]))
-        out: list[Derived] = [(SCENE, ns, fg.SceneUpdate(entities=entities).encode())]
+        quad, load = self._state
+        scene = fg.scene_bytes(ns, "world", "link", (quad, load), 0.01, _LINK_RGBA, "setpoint", self._reference,
+                               SETPOINT_DIAMETER, _REF_RGBA)
+        if scene is None:
+            stamp = fg.timestamp(ns)
+            entities = [fg.SceneEntity(timestamp=stamp, frame_id="world", id="link",
+                                       lines=[fg.lines([fg.point3(quad), fg.point3(load)], 0.01, _LINK_RGBA)])]
+            if self._reference is not None:
+                entities.append(fg.SceneEntity(timestamp=stamp, frame_id="world", id="setpoint",
+                                               spheres=[fg.sphere(self._reference, SETPOINT_DIAMETER, _REF_RGBA)]))
+            scene = fg.SceneUpdate(entities=entities).encode()
+        out: list[Derived] = [(SCENE, ns, scene)]
         if self._static_dirty or ns >= self._next_static_ns:
             out.append((SCENE_WORLD, ns, self._world_update(ns)))
             self._static_dirty = False
@@ -186,7 +197,7 @@ class SceneDeriver:
         task = record.get("task")
         name = "pick" if kind == "grasp_result" else "drop"
         label = name if task is None else f"{name} {task}"
-        p = self._state["load_pos"]
+        p = self._state[1]
         self.event_markers.append(SceneMarker(label, (p[0], p[1], p[2]), name))
         self._static_dirty = True
 
@@ -236,15 +247,18 @@ class SceneDeriver:
                 "texts": [self._label(m) for m in markers]}
 
     def _world_update(self, ns: int) -> bytes:
-        stamp = fg.timestamp(ns)
-        entities = [fg.SceneEntity(timestamp=stamp, frame_id=frame, id=eid, frame_locked=frame != "world", **prims)
-                    for eid, frame, prims in self._world]
+        """The ``/scene/world`` message at ``ns``: the entities encoded once (the fixed ones, the
+        markers since the last grasp or release, each path point), each with the timestamp."""
+        rests = list(self._world_rest)
         if self.event_markers:
-            entities.append(fg.SceneEntity(timestamp=stamp, frame_id="world", id="grasps_releases",
-                                           **self._marker_primitives(self.event_markers)))
+            count, rest = self._markers_rest
+            if count != len(self.event_markers):
+                rest = fg.entity_rest("world", "grasps_releases", **self._marker_primitives(self.event_markers))
+                self._markers_rest = (len(self.event_markers), rest)
+            rests.append(rest)
         for eid, trail, rgba in (("reference_path", self._ref_path, _REF_RGBA),
                                  ("flown_path", self._quad_path, _PATH_RGBA)):
             if len(trail.points) >= 2:
-                entities.append(fg.SceneEntity(timestamp=stamp, frame_id="world", id=eid,
-                                               lines=[fg.lines(trail.drawn, 0.01, rgba)]))
-        return fg.SceneUpdate(entities=entities).encode()
+                line = fg.line_strip_bytes(b"".join(trail.drawn), 0.01, rgba)
+                rests.append(fg.entity_rest_of_line("world", eid, line))
+        return b"".join(fg.entity_field(ns, rest) for rest in rests)
