@@ -219,16 +219,28 @@ def test_pick_and_place_in_the_firmware_position_mode(firmware: tuple[str, Path]
     assert last is not None and last.resting and math.dist(last.state.quad_pos, home) < 0.1
 
 
+IDENTIFIED_CONTROL = {
+    "ardupilot": "  rate_lag: 0.0604\n  thrust_lag: 0.0\n  state_delay: 0.1\n  predict_hold: true\n",
+}
+"""The ``control:`` keys ``aeromanip replay identify`` printed for a flight of the shipped example over the
+bridge on ArduPilot (rate lag 60.4 +- 12.6 ms, state delay at its 0.1 s bound), as a user pastes them.
+Without them the controller and ArduPilot's rate loop oscillate once the box more than doubles the
+roll and pitch inertia (65-70 cm in the ascent, out of the geofence, 2 of 2 flights); with them 2 of 2
+flights placed the box 2.5 cm from the target by the truth."""
+
+
 @pytest.mark.sitl_long
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="issue 9 (the MAVLink backends against the real firmware): PX4 is refused "
-                   "at pre-flight (MPC_USE_HTE: could not be read from the autopilot); on ArduPilot the box is grasped "
-                   "and the lift check passes, then the vehicle with the box, flown by our controller in GUIDED_NOGPS, "
-                   "oscillates out of the geofence in the ascent (peak error 65 cm; ArduPilot's own GUIDED carries and "
-                   "places it, test above)")
-def test_shipped_pick_and_place_through_aeromanip_run(firmware: tuple[str, Path], tmp_path: Path) -> None:
+def test_shipped_pick_and_place_through_aeromanip_run(firmware: tuple[str, Path], tmp_path: Path,
+                                                      request: pytest.FixtureRequest) -> None:  # fmt: skip
     """``aeromanip sitl-bridge --launch`` and ``aeromanip run --backend mavlink`` as a user runs
-    them: the mission succeeds, placement <= 3 cm by the runner's summary and by the truth."""
+    them, with the compensation identified from an earlier flight: the mission succeeds, placement
+    <= 3 cm by the runner's summary and by the truth."""
+    if firmware[0] == "px4":
+        request.node.add_marker(pytest.mark.xfail(
+            strict=True, reason="PX4 over the bridge: near the pad the mission's ground gusts move PX4's hold by "
+            "3-7 cm, the link tip misses the box's 5 cm capture radius and the lift check (PX4 reports no gripper "
+            "state) rightly reports the grasp missed; no compensation identified for PX4's rate loop yet"))
     autopilot, build = firmware
     bridge_json, run_json = tmp_path / "bridge.json", tmp_path / "run.json"
     bridge = subprocess.Popen(
@@ -246,6 +258,13 @@ def test_shipped_pick_and_place_through_aeromanip_run(firmware: tuple[str, Path]
                 break
         assert command is not None
         threading.Thread(target=bridge.stdout.read, daemon=True).start()  # keep the pipe drained
+        if autopilot in IDENTIFIED_CONTROL:
+            text = example_path("pick-and-place").read_text(encoding="utf-8")
+            mission = tmp_path / "identified.yaml"
+            mission.write_text(text.replace("\ncontrol:\n", "\ncontrol:\n" + IDENTIFIED_CONTROL[autopilot], 1),
+                               encoding="utf-8")
+            at = command.index("--example")
+            command[at:at + 2] = [str(mission)]
         run = subprocess.run([sys.executable, "-m", "aeromanip", *command[1:], "--json", str(run_json),
                               "--log", str(tmp_path / "run.mcap")], capture_output=True, text=True, timeout=400)
         assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-2000:]
