@@ -71,6 +71,56 @@ class Segment:
         return (axpy(s, d, self.start), scale(s1 / T, d), scale(s2 / (T * T), d), scale(s3 / (T * T * T), d))
 
 
+def septic_integral(u: float) -> float:
+    """The integral of the septic from 0 to ``u`` (clamped to [0, 1]): 1/2 at u = 1."""
+    u = min(max(u, 0.0), 1.0)
+    return u**5 * (7.0 - 14.0 * u + 10.0 * u * u - 2.5 * u**3)
+
+
+@dataclass(frozen=True)
+class Launch:
+    """A take-off that starts in motion: from ``start`` at ``velocity`` [m/s] (where the vehicle
+    was when it lifted off), the velocity falls to rest along the septic over ``brake_time``
+    (``v(t) = velocity (1 - s(t / brake_time))``: acceleration and jerk are 0 at both ends, the
+    peak deceleration is ``SEPTIC_PEAK_SPEED |velocity| / brake_time``, the braking distance
+    ``velocity brake_time / 2``), then ``climb``, a rest-to-rest segment from there. C^3 after
+    the start."""
+
+    start: Vec3
+    velocity: Vec3
+    brake_time: float
+    climb: Segment
+
+    @property
+    def end(self) -> Vec3:
+        return self.climb.end
+
+    @property
+    def duration(self) -> float:
+        return self.brake_time + self.climb.duration
+
+    def derivatives(self, u: float) -> Derivs:
+        T = self.brake_time
+        if u >= T:
+            return self.climb.derivatives(u - T)
+        w = max(u, 0.0) / T
+        s, s1, s2, _ = septic(w)
+        v = self.velocity
+        return (axpy(T * (w - septic_integral(w)), v, self.start), scale(1.0 - s, v), scale(-s1 / T, v),
+                scale(-s2 / (T * T), v))
+
+
+def launch(start: Vec3, velocity: Vec3, end: Vec3, speed: float, brake_acc: float) -> Launch:
+    """The :class:`Launch` from ``start`` at ``velocity`` to rest at ``end``: braking at a peak
+    deceleration of ``brake_acc`` [m/s^2] (which may carry it past ``end``), then a segment at up
+    to ``speed`` [m/s]."""
+    v = norm(velocity)
+    brake = SEPTIC_PEAK_SPEED * v / brake_acc if v > 0.0 else 0.0
+    stop = axpy(brake / 2.0, velocity, start) if brake > 0.0 else start
+    climb = Segment(stop, end, segment_duration(norm(sub(end, stop)), speed))
+    return Launch(start, velocity, brake, climb)
+
+
 @dataclass(frozen=True)
 class DirectionBlend:
     """Rotation of a unit direction from ``start`` to ``end`` about their common normal, with the

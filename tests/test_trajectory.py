@@ -1,6 +1,7 @@
 """The mission's smooth references (mission/trajectory.py): the septic rest-to-rest profile, straight
-segments, link-direction blends, the time warp behind the tolerance gate and the chain rule that
-composes them. Derivatives are checked against finite differences of the next-lower derivative."""
+segments, the take-off that starts in motion (``launch``), link-direction blends, the time warp
+behind the tolerance gate and the chain rule that composes them. Derivatives are checked against
+finite differences of the next-lower derivative."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import pytest
 from aeromanip.controller.references import Derivs
+from aeromanip.controller.vec3 import norm, sub
 from aeromanip.mission.trajectory import (
     DEFAULT_MAX_ACC,
     SEPTIC_PEAK_ACC,
@@ -18,10 +20,14 @@ from aeromanip.mission.trajectory import (
     DirectionBlend,
     Segment,
     TimeWarp,
+    launch,
     segment_duration,
     septic,
+    septic_integral,
     warp_derivs,
 )
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 H = 1e-5  # finite-difference step
 
@@ -279,3 +285,53 @@ def test_warp_derivs_at_full_speed_is_the_path() -> None:
     seg = Segment((0.0, 0.0, 1.0), (1.0, 2.0, 1.0), 5.0)
     p = seg.derivatives(2.0)
     assert warp_derivs(p, (2.0, 1.0, 0.0, 0.0)) == p
+
+
+def test_septic_integral_matches_quadrature() -> None:
+    for u in (0.0, 0.13, 0.5, 0.77, 1.0):
+        n = 2000
+        quad = sum(septic(u * (k + 0.5) / n)[0] for k in range(n)) * u / n
+        assert septic_integral(u) == pytest.approx(quad, abs=1e-7)
+    assert septic_integral(1.0) == pytest.approx(0.5) and septic_integral(2.0) == pytest.approx(0.5)
+
+
+@settings(max_examples=40, deadline=None)
+@given(vz=st.floats(0.0, 2.0), vx=st.floats(-0.3, 0.3), z0=st.floats(0.0, 0.5))
+def test_launch_starts_at_the_lift_off_state_and_ends_at_rest_at_the_target(vz: float, vx: float, z0: float) -> None:
+    start, vel, end = (0.1, -0.2, z0), (vx, 0.0, vz), (0.0, 0.0, 1.0)
+    path = launch(start, vel, end, 0.15, 3.0)
+    p, v, a, j = path.derivatives(0.0)
+    assert norm(sub(p, start)) < 1e-12 and norm(sub(v, vel)) < 1e-12
+    assert norm(a) < 1e-12 and norm(j) < 1e-12
+    p, v, a, j = path.derivatives(path.duration)
+    assert norm(sub(p, end)) < 1e-9 and norm(v) < 1e-9 and norm(a) < 1e-9 and norm(j) < 1e-9
+    # the brake's peak deceleration is the one asked for
+    peak = max(norm(path.derivatives(path.brake_time * k / 400)[2]) for k in range(401))
+    speed = norm(vel)
+    assert peak <= 3.0 * (1.0 + 1e-3)
+    if speed > 0.05:
+        assert peak == pytest.approx(3.0, rel=0.01)
+        assert path.brake_time == pytest.approx(SEPTIC_PEAK_SPEED * speed / 3.0)
+
+
+def test_launch_is_c3_and_its_derivatives_match_finite_differences() -> None:
+    path = launch((0.0, 0.0, 0.15), (0.05, -0.02, 1.4), (0.0, 0.0, 1.0), 0.15, 3.0)
+    h = 1e-5
+    for u in [0.01 * k * path.duration for k in range(1, 100)]:
+        d0, d1 = path.derivatives(u - h), path.derivatives(u + h)
+        mid = path.derivatives(u)
+        for order in range(3):
+            fd = tuple((b - a) / (2 * h) for a, b in zip(d0[order], d1[order], strict=True))
+            assert norm(sub(fd, mid[order + 1])) < 1e-4 * max(1.0, norm(mid[order + 1])), (u, order)
+    # continuity at the end of the brake, all derivatives up to the jerk
+    T = path.brake_time
+    before, after = path.derivatives(T - 1e-9), path.derivatives(T + 1e-9)
+    for order in range(4):
+        assert norm(sub(before[order], after[order])) < 1e-6
+
+
+def test_launch_from_rest_is_the_rest_to_rest_segment() -> None:
+    path = launch((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0), 0.15, 3.0)
+    assert path.brake_time == 0.0
+    assert path.derivatives(0.5 * path.duration)[0][2] == pytest.approx(0.5)
+    assert math.isclose(path.duration, path.climb.duration)
