@@ -82,10 +82,16 @@ def run_action(v: MavlinkBackend, action: VehicleAction, hold: Command | None = 
     return outcome, ticks
 
 
-def take_off(v: MavlinkBackend, z: float = 1.0, seconds: float = 4.0) -> None:
+def take_off(v: MavlinkBackend, z: float = 1.0, seconds: float = 4.0, ground_limit_s: float = 20.0) -> None:
+    """Arm, fly the backend's ground phase until lift-off (at most ``ground_limit_s``), then
+    ``seconds`` of an altitude hold at ``z``."""
     hover = Command(0.0, (0.0, 0.0, 0.0))
     v.enter_control_mode(hover)
     v.arm()
+    end = v.time + ground_limit_s
+    while v.in_ground_phase and v.time < end:
+        fly(v, 0.1, altitude_hold(z))
+    assert not v.in_ground_phase, "no lift-off"
     fly(v, seconds, altitude_hold(z))
 
 

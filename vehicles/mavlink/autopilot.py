@@ -170,7 +170,10 @@ class AutopilotProfile:
     calibration; timeout_param: setpoint-loss timeout [s]; stream_before_mode_s: how long the
     stream must already run before the control mode is accepted; gripper_texts: the STATUSTEXT
     with which the autopilot reports that its gripper has grabbed / released (None: it reports
-    nothing but the COMMAND_ACK); checked_versions: the firmware this profile was checked against.
+    nothing but the COMMAND_ACK); checked_versions: the firmware this profile was checked against;
+    spool_up_s: from arming until the motors follow the thrust setpoint, which the take-off's
+    ground phase waits out before it ramps (ArduCopter: its 2 s arming delay, then MOT_SPOOL_TIME
+    0.5 s; PX4: COM_SPOOLUP_TIME 1 s).
     """
 
     name: AutopilotName
@@ -183,6 +186,7 @@ class AutopilotProfile:
     timeout_param: str
     stream_before_mode_s: float
     params: tuple[ParamSpec, ...]
+    spool_up_s: float = 0.0
     gripper_texts: tuple[str, str] | None = None
     checked_versions: str = ""
 
@@ -214,6 +218,7 @@ ARDUPILOT = AutopilotProfile(
     hover_param="MOT_THST_HOVER",
     timeout_param="GUID_TIMEOUT",
     stream_before_mode_s=0.0,
+    spool_up_s=2.5,
     params=(
         ParamSpec("GUID_OPTIONS", _I32, 0, GUID_OPTIONS_THRUST_BIT),
         ParamSpec("ATC_ANGLE_BOOST", _I8, 1, 0),
@@ -242,6 +247,7 @@ PX4 = AutopilotProfile(
     hover_param="MPC_THR_HOVER",
     timeout_param="COM_OF_LOSS_T",
     stream_before_mode_s=1.0,
+    spool_up_s=1.0,
     params=(
         ParamSpec("COM_OF_LOSS_T", _F, 1.0, 1.0),
         ParamSpec("COM_OBL_RC_ACT", _I32, 0, 4),

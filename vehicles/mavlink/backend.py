@@ -14,11 +14,13 @@ the autopilot's own timeout (GUID_TIMEOUT / COM_OF_LOSS_T) is the last resort. T
 is while a blocking call (mode, arming, parameters) waits with the stream running: the last
 setpoint is sent again at 20 Hz for at most that wait.
 
-The ground phase (issue: ArduPilot integrates body-rate setpoints into its attitude target while
-the frame still stands on the ground, then jumps at lift-off): from entering the control mode
-until the position has risen ``LIFTOFF_RISE_M`` above where the vehicle stood, the stream carries
-an attitude quaternion (type_mask 7: rates ignored, attitude and thrust used), level at the
-vehicle's current yaw, with the controller's thrust; from lift-off on, body rates (type_mask 128).
+The ground phase (``vehicles/mavlink/ground_phase.py``; ArduPilot integrates body-rate setpoints
+into its attitude target while the frame still stands on the ground, then jumps at lift-off):
+from entering the control mode until lift-off is detected, the stream carries an attitude
+quaternion (type_mask 7: rates ignored, attitude and thrust used), level at the yaw the vehicle
+stood at, with the ground phase's own thrust ramp (not the controller's thrust: on the ground the
+controller cannot move the vehicle and winds up); from lift-off on, the controller's body rates
+and thrust (type_mask 128).
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ from aeromanip.vehicles.mavlink.frames import (
     world_rate_to_body_frd,
     yaw_ned_from_quaternion,
 )
+from aeromanip.vehicles.mavlink.ground_phase import GroundPhase, GroundPhaseParams, ground_thrust
 from aeromanip.vehicles.mavlink.link import GCS_COMPONENT_ID, GCS_SYSTEM_ID, LinkError, mavlink
 from aeromanip.vehicles.mavlink.preflight import (
     LinkSnapshot,
@@ -83,8 +86,6 @@ KEEPALIVE_PERIOD_S = 0.05
 """While a blocking call waits with the stream running, the last setpoint goes out this often."""
 STREAM_ACTIVE_S = 0.5
 """A stream whose last setpoint went out longer ago than this is not kept alive by a wait."""
-LIFTOFF_RISE_M = 0.05
-"""The ground phase ends once the position has risen this far above where the vehicle stood."""
 LAND_HANDOVER_M = 0.3
 """Height above its landing point at which the mission hands the vehicle to the autopilot's land
 (MAV_CMD_NAV_LAND): ArduPilot disarms 3.5 s after a command at 0.2-0.5 m, PX4 5.5 s after one at
@@ -203,9 +204,17 @@ class MavlinkBackend(abc.ABC):
         self._streaming = True
         self._in_control = False
         self._ground_phase = False
+        self.ground_params: GroundPhaseParams | None = None
+        """The ground phase's parameters (default: the profile's spool-up time, the rest stock)."""
+        self._ground: GroundPhase | None = None
         self._rest_z: float | None = None
+        self._rest_yaw_ned = 0.0
         self.liftoff_time: float | None = None
         """Vehicle time at which the ground phase ended (lift-off detected), None before."""
+        self.measured_hover_norm: float | None = None
+        """The hover thrust (normalised) the ground phase measured at the rise onset, None before."""
+        self.sent_thrust_norm: float | None = None
+        """The thrust (normalised) of the last setpoint sent."""
         self._last_target: AttitudeTarget | None = None
         self._last_send_host = 0.0
         self._waits = 0
@@ -473,9 +482,11 @@ class MavlinkBackend(abc.ABC):
 
     # -- setpoints -----------------------------------------------------------------------------
     def apply(self, command: Command) -> None:
-        """Send ``command`` (newtons -> normalised through the hover calibration): during the ground
-        phase as a level attitude at the current yaw with that thrust, after lift-off as body rates
-        (world rate -> body FRD with the latest attitude). No-op once the stream is stopped. A joint
+        """Send ``command`` (newtons -> normalised through the hover calibration) as body rates
+        (world rate -> body FRD with the latest attitude) and thrust; during the ground phase the
+        command's rates are not sent: a level attitude at the rest yaw goes out, with the
+        command's thrust until armed (PX4 wants a stream before arming), then with the ground
+        phase's own thrust (:func:`ground_thrust`). No-op once the stream is stopped. A joint
         torque cannot be sent and is dropped (``torque_ignored``)."""
         if not (math.isfinite(command.thrust) and all(math.isfinite(c) for c in command.quad_rate)):
             raise ValueError(f"command: not finite: {command}")
@@ -486,23 +497,42 @@ class MavlinkBackend(abc.ABC):
         thrust = self.calibration.to_normalised(command.thrust)
         with self._cv:
             pos, att = self._position, self._attitude
-        if self._ground_phase and pos is not None:
-            z = -pos.value[0][2]
-            if self._rest_z is None:
-                self._rest_z = z
-            elif z - self._rest_z >= LIFTOFF_RISE_M:
-                self._ground_phase = False
-                self.liftoff_time = self.time
+        if self._ground_phase and pos is not None and att is not None and self.armed:
+            thrust = self._ground_step(-pos.value[0][2], -pos.value[1][2], att.value)
         if self._ground_phase:
-            yaw = 0.0 if att is None else yaw_ned_from_quaternion(att.value)
+            yaw = self._rest_yaw_ned if self._ground is not None or att is None else yaw_ned_from_quaternion(att.value)
             target: AttitudeTarget = (ap.TYPEMASK_RATES_IGNORE, level_quaternion_ned(yaw), (0.0, 0.0, 0.0), thrust)
         else:
             rates_frd = world_rate_to_body_frd(command.quad_rate, self._latest_attitude())
             target = (ap.RATES_AND_THRUST_TYPE_MASK, (1.0, 0.0, 0.0, 0.0), rates_frd, thrust)
         self._send_target(target)
 
+    def _ground_step(self, z: float, climb_rate: float, q_ned_frd: Quaternion) -> float:
+        """One step of the ground phase with the vehicle at height ``z`` climbing at ``climb_rate``
+        (z up): the thrust to send (normalised); ends the phase at lift-off."""
+        now = self.time
+        if self._ground is None or self._rest_z is None:
+            self._ground = GroundPhase(now)
+            self._rest_z = z
+            self._rest_yaw_ned = yaw_ned_from_quaternion(q_ned_frd)
+        params = self.ground_params or GroundPhaseParams(spool_s=self.profile.spool_up_s)
+        self._ground = ground_thrust(params, self._ground, now, z - self._rest_z, climb_rate,
+                                     self.calibration.hover_norm)
+        self.measured_hover_norm = self._ground.hover_norm
+        if self._ground.lifted_off:
+            self._ground_phase = False
+            self.liftoff_time = now
+        return self._ground.thrust_norm
+
+    def measured_hover_n(self) -> float | None:
+        """The hover thrust the ground phase measured, in newtons through the calibration (None:
+        not measured): what the calibration's thrust-scale error is, seen at lift-off."""
+        h = self.measured_hover_norm
+        return None if h is None else self.calibration.to_newtons(h)
+
     def _send_target(self, target: AttitudeTarget) -> None:
         self._last_target = target
+        self.sent_thrust_norm = target[3]
         self._last_send_host = time.monotonic()
         self._send_attitude_target(target)
 
@@ -689,7 +719,9 @@ class MavlinkBackend(abc.ABC):
             self._failsafe_result = None
         self._streaming = True
         self._ground_phase = True
+        self._ground = None
         self._rest_z = None
+        self.measured_hover_norm = None
         lead = self.profile.stream_before_mode_s
         for attempt in range(attempts):
             if lead > 0.0:

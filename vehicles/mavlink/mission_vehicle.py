@@ -153,7 +153,10 @@ class MissionVehicle:
             self._applied = None
             return
         cal = b.calibration
-        self._applied = Command(cal.to_newtons(cal.to_normalised(command.thrust)), command.quad_rate, ZERO)
+        sent = b.sent_thrust_norm
+        thrust = cal.to_newtons(sent if sent is not None else cal.to_normalised(command.thrust))
+        # the ground phase sends its own thrust with a level attitude, not the command
+        self._applied = Command(thrust, ZERO if b.in_ground_phase else command.quad_rate, ZERO)
         self.ticks.append((time.monotonic(), b.time))
 
     def advance(self, duration: float) -> None:

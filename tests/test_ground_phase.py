@@ -1,0 +1,119 @@
+"""The take-off's ground phase (vehicles/mavlink/ground_phase.py): pure functions, checked against
+a rigid body lifting off a ground with the hover calibration wrong by -10..+10 %, and against a
+ground like ArduCopter SITL's, which holds the frame until it is released at speed."""
+
+from __future__ import annotations
+
+import pytest
+from aeromanip.vehicles.mavlink.ground_phase import (
+    GRAVITY,
+    GroundPhase,
+    GroundPhaseParams,
+    ground_thrust,
+    onset_lag_s,
+)
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+DT = 0.02  # the control period [s]
+
+
+def lift_off(params: GroundPhaseParams, hover_cal: float, hover_true: float, held_until_m_s: float = 0.0,
+             limit_s: float = 40.0) -> tuple[GroundPhase, float, list[float]]:  # fmt: skip
+    """Fly the ground phase on a rigid body (1 kg) standing on a rigid ground: it rises once its
+    thrust exceeds its weight (``hover_true``, normalised). ``held_until_m_s`` > 0: a ground like
+    ArduCopter SITL's, which holds the body (position clamped, the upward velocity kept) until
+    that speed. Returns the final phase, the time and the thrust sent at every step."""
+    phase = GroundPhase(0.0)
+    z = vz = hidden = 0.0
+    thrusts = []
+    t = 0.0
+    while t < limit_s:
+        phase = ground_thrust(params, phase, t, z, vz, hover_cal)
+        if phase.lifted_off:
+            return phase, t, thrusts
+        thrusts.append(phase.thrust_norm)
+        acc = GRAVITY * (phase.thrust_norm / hover_true - 1.0)
+        for _ in range(4):  # 5 ms physics steps
+            if hidden < held_until_m_s:  # held: only an upward velocity accumulates
+                hidden = max(hidden, hidden + acc * 5e-3)
+                if hidden >= held_until_m_s:
+                    vz = hidden
+                continue
+            vz += acc * 5e-3
+            z += vz * 5e-3
+            if z < 0.0:  # the ground
+                z, vz = 0.0, max(vz, 0.0)
+        t += DT
+    return phase, t, thrusts
+
+
+@settings(max_examples=30, deadline=None)
+@given(error=st.floats(-0.10, 0.10))
+def test_the_ramp_lifts_off_and_measures_the_hover_thrust_whatever_the_calibration(error: float) -> None:
+    """A calibration 10 % off either way: the vehicle lifts off below ``cap_frac`` of it and the
+    measured hover thrust is within 1.5 % of the true one (the calibration's error is then seen)."""
+    true = 0.36
+    cal = true * (1.0 + error)
+    params = GroundPhaseParams(spool_s=2.5)
+    phase, t, thrusts = lift_off(params, cal, true)
+    assert phase.lifted_off, f"no lift-off in {t:.1f} s"
+    assert max(thrusts) <= params.cap_frac * cal + 1e-12
+    assert phase.hover_norm is not None
+    assert abs(phase.hover_norm / true - 1.0) < 0.015, (phase.hover_norm, true)
+
+
+def test_nothing_above_the_start_thrust_before_the_motors_have_spooled_up() -> None:
+    params = GroundPhaseParams(spool_s=2.5)
+    phase = GroundPhase(10.0)
+    for k in range(125):
+        phase = ground_thrust(params, phase, 10.0 + k * DT, 0.0, 0.0, 0.4)
+        assert phase.thrust_norm == pytest.approx(params.start_frac * 0.4)
+    phase = ground_thrust(params, phase, 13.0, 0.0, 0.0, 0.4)
+    assert phase.thrust_norm == pytest.approx((params.start_frac + 0.5 * params.ramp_frac_per_s) * 0.4)
+
+
+def test_lift_off_waits_for_the_release_of_a_ground_that_holds_the_frame() -> None:
+    """The SITL-like ground releases the body at 1.3 m/s: no lift-off before that, and the thrust
+    stops ramping once launched."""
+    params = GroundPhaseParams(spool_s=0.0)
+    phase, t, thrusts = lift_off(params, 0.369, 0.36, held_until_m_s=1.3)
+    assert phase.lifted_off
+    assert phase.climb_rate >= 1.0
+    assert phase.hover_norm is not None and thrusts[-1] == thrusts[-2] == pytest.approx(phase.hover_norm)
+
+
+def test_a_launched_vehicle_is_lifted_off_once_its_climb_rate_has_settled() -> None:
+    """Released at speed: not lifted off while the climb rate still jumps (up or down by more
+    than settled_acc_m_s2), then lifted off; the thrust is the measured hover meanwhile."""
+    params = GroundPhaseParams()
+    phase = GroundPhase(0.0, 1.0, 0.4, 0.38, True, 0.2)
+    faster = ground_thrust(params, phase, 1.02, 0.05, 0.3, 0.4)
+    assert not faster.lifted_off and faster.thrust_norm == pytest.approx(0.38)  # the measured hover
+    catching_up = ground_thrust(params, faster, 1.04, 0.06, 0.25, 0.4)  # -2.5 m/s^2
+    assert not catching_up.lifted_off and catching_up.thrust_norm == pytest.approx(0.38)
+    t, phase = 1.04, catching_up
+    while t < 1.04 + params.settle_s - 1e-9:  # settled, not yet for settle_s
+        t += DT
+        phase = ground_thrust(params, phase, t, 0.07, 0.26, 0.4)
+        assert not phase.lifted_off
+    phase = ground_thrust(params, phase, t + DT, 0.08, 0.26, 0.4)
+    assert phase.lifted_off
+    high = ground_thrust(params, GroundPhase(0.0, 1.0, 0.4), 1.02, params.liftoff_rise_m, 0.0, 0.4)
+    assert high.lifted_off
+
+
+def test_onset_lag_is_the_rigid_body_rise_time() -> None:
+    """z(t) = (g r / h) t^3 / 6 reaches onset_m at the lag."""
+    params = GroundPhaseParams()
+    h = 0.37
+    lag = onset_lag_s(params, h)
+    r = params.ramp_frac_per_s * h
+    assert GRAVITY * r / h * lag**3 / 6.0 == pytest.approx(params.onset_m)
+
+
+def test_bad_ground_phase_parameters_are_refused() -> None:
+    with pytest.raises(ValueError, match="start_frac"):
+        GroundPhaseParams(start_frac=1.2)
+    with pytest.raises(ValueError, match="onset_m"):
+        GroundPhaseParams(onset_m=0.5)

@@ -1,0 +1,136 @@
+"""The ground phase of a take-off over MAVLink: what goes out between arming and lift-off, when
+the vehicle counts as lifted off, and the hover thrust it measured on the way. Pure functions of
+the vehicle time, the measured height above the rest position and the climb rate; the backend
+sends the thrust as a level attitude quaternion (type_mask 7), never as body rates.
+
+Why not the controller's command: on the ground the mission's controller cannot move the
+vehicle, so its position error and disturbance estimate wind up; ArduPilot integrates body rates
+into its attitude target while the frame is held (it jumps at lift-off); and a thrust-scale error
+of the hover calibration (ArduCopter SITL: stock MOT_THST_HOVER 0.39, true ~0.36) is only found
+in the air. Instead, with ``h`` the hover calibration (normalised):
+
+1. ``start_frac h`` while the motors spool up (``spool_s`` after arming), then a ramp of
+   ``ramp_frac_per_s h`` per second, never above ``cap_frac h`` (a calibration up to that far too
+   low still lifts off);
+2. the rise onset: ``onset_m`` above the rest height. A rigid body at rest under a thrust ramp
+   of ``r`` (normalised per second) rises ``(g r / h) t^3 / 6`` in the time ``t`` after the thrust
+   passed its weight, so the thrust that balanced the weight is the thrust at the onset less
+   ``r t_onset`` (:func:`onset_lag_s`): the measured hover thrust, whatever the calibration said;
+3. from ``rise_sign_m`` on, the ramp slows to ``creep_frac_per_s h`` per second (a rising
+   vehicle is already above its weight; a slow ramp goes on in case something still holds it);
+4. lift-off: climbing at ``liftoff_speed_m_s`` or more (the thrust is then the measured hover
+   thrust: the vehicle flies close to unaccelerated, as the reference it is handed to starts,
+   and is not pushed further) once the climb rate
+   has changed by less than ``settled_acc_m_s2`` for ``settle_s`` (nothing yanks the vehicle any
+   more: neither a ground that held it nor an estimate still catching up with a release), or
+   ``liftoff_rise_m`` above the rest height. The
+   mission's controller takes over there, its reference starting at the measured position and
+   velocity and its disturbance estimate at the measured hover thrust.
+
+ArduCopter SITL's ground holds the frame until its internal climb rate exceeds one millimetre per
+physics step (``SIM_Aircraft::update_dynamics``: on the ground the position is clamped while an
+upward velocity is kept, and a downward acceleration is zeroed), and its reported state creeps
+up to ~0.13 m meanwhile (its sensor smoothing, time constant 0.1 s); then it releases the frame
+at 1.1-1.6 m/s. Step 4 hands over once that release has been seen, not during the creep.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+GRAVITY = 9.80665
+
+
+@dataclass(frozen=True)
+class GroundPhaseParams:
+    """The ground phase's thrust ramp and its tests (see the module docstring)."""
+
+    spool_s: float = 0.0
+    """From arming until the motors follow the setpoint [s] (the autopilot profile's spool_up_s)."""
+    start_frac: float = 0.85
+    """Thrust during spool-up and at the start of the ramp, as a fraction of the hover calibration."""
+    ramp_frac_per_s: float = 0.03
+    """Ramp rate, fractions of the hover calibration per second."""
+    cap_frac: float = 1.2
+    """Highest thrust, as a fraction of the hover calibration."""
+    onset_m: float = 0.003
+    """Height above the rest position at which the rise counts as begun [m]."""
+    rise_sign_m: float = 0.015
+    """Height above the rest position from which the ramp slows to ``creep_frac_per_s`` [m]."""
+    creep_frac_per_s: float = 0.01
+    """Ramp rate once rising, fractions of the hover calibration per second."""
+    liftoff_speed_m_s: float = 0.25
+    """Climb rate that counts as lift-off once it no longer increases [m/s]."""
+    settled_acc_m_s2: float = 1.0
+    """Largest change of the climb rate [m/s^2] at which a climbing vehicle counts as flying freely."""
+    settle_s: float = 0.1
+    """How long the climb rate must have been settled [s]."""
+    liftoff_rise_m: float = 0.6
+    """Height above the rest position that counts as lift-off whatever the climb rate [m]."""
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.start_frac <= 1.0 <= self.cap_frac or self.spool_s < 0.0 or \
+                not 0.0 <= self.creep_frac_per_s <= self.ramp_frac_per_s or self.ramp_frac_per_s <= 0.0:
+            raise ValueError(f"ground phase: expected 0 < start_frac <= 1 <= cap_frac, spool_s >= 0 and "
+                             f"0 <= creep_frac_per_s <= ramp_frac_per_s > 0, got {self}")  # fmt: skip
+        if not 0.0 < self.onset_m <= self.rise_sign_m < self.liftoff_rise_m:
+            raise ValueError(f"ground phase: expected 0 < onset_m <= rise_sign_m < liftoff_rise_m, got {self}")
+
+
+@dataclass(frozen=True)
+class GroundPhase:
+    """Where a ground phase stands: armed at vehicle time ``start_s``, last stepped at ``t``;
+    ``thrust_norm`` the thrust to send; ``hover_norm``: the measured hover thrust (None before the
+    rise onset); ``rising``: past ``rise_sign_m`` (the slow ramp); ``climb_rate``: the previous
+    climb rate [m/s]; ``lifted_off``: over; ``settled_since``: since when a launched vehicle's
+    climb rate has been settled."""
+
+    start_s: float
+    t: float | None = None
+    thrust_norm: float = 0.0
+    hover_norm: float | None = None
+    rising: bool = False
+    climb_rate: float = 0.0
+    lifted_off: bool = False
+    settled_since: float | None = None
+
+
+def onset_lag_s(params: GroundPhaseParams, hover_norm: float) -> float:
+    """How long after the ramping thrust passed the weight a rigid body at rest has risen
+    ``onset_m``: ``(6 onset_m h / (g r))^(1/3)`` with ``r`` the ramp (normalised per second) and
+    ``h`` the hover thrust (normalised), whose thrust gives g."""
+    rate = params.ramp_frac_per_s * hover_norm
+    return float((6.0 * params.onset_m * hover_norm / (GRAVITY * rate)) ** (1.0 / 3.0))
+
+
+def ground_thrust(params: GroundPhaseParams, phase: GroundPhase, t: float, rise_m: float, climb_rate: float,
+                  hover_norm: float) -> GroundPhase:
+    """The next state of the ground phase at vehicle time ``t`` with the vehicle ``rise_m`` above
+    its rest height, climbing at ``climb_rate`` [m/s] (both z up), ``hover_norm`` the hover
+    calibration: its ``thrust_norm`` is what to send (normalised 0..1), ``lifted_off`` whether
+    the phase has ended, ``hover_norm`` the hover thrust measured at the rise onset."""
+    if phase.lifted_off:
+        return phase
+    measured = phase.hover_norm
+    if measured is None and rise_m >= params.onset_m:
+        ramping = max(0.0, t - phase.start_s - params.spool_s)
+        lag = min(onset_lag_s(params, hover_norm), ramping)
+        measured = max(0.0, phase.thrust_norm - params.ramp_frac_per_s * hover_norm * lag)
+    was_launched = phase.climb_rate >= params.liftoff_speed_m_s
+    launched = was_launched or climb_rate >= params.liftoff_speed_m_s
+    settled = launched and phase.t is not None and t > phase.t and \
+        abs(climb_rate - phase.climb_rate) <= params.settled_acc_m_s2 * (t - phase.t)
+    since = (t if phase.settled_since is None else phase.settled_since) if settled and was_launched else None
+    if rise_m >= params.liftoff_rise_m or (since is not None and t - since >= params.settle_s):
+        return GroundPhase(phase.start_s, t, phase.thrust_norm, measured, True, climb_rate, True, since)
+    rising = phase.rising or rise_m >= params.rise_sign_m
+    if launched:
+        thrust = phase.thrust_norm if measured is None else min(phase.thrust_norm, measured)
+    elif t < phase.start_s + params.spool_s or phase.t is None:
+        thrust = params.start_frac * hover_norm
+    else:
+        rate = params.creep_frac_per_s if rising else params.ramp_frac_per_s
+        step = t - max(phase.t, phase.start_s + params.spool_s)
+        thrust = phase.thrust_norm + rate * hover_norm * max(0.0, step)
+    thrust = min(thrust, params.cap_frac * hover_norm, 1.0)
+    return GroundPhase(phase.start_s, t, thrust, measured, rising, climb_rate, False, since)
