@@ -154,6 +154,16 @@ class DecoupledController:
         """The initial estimate, 0: ``0.0`` or ``(0.0, 0.0, 0.0)``."""
         return ZERO if self.gains.disturbance_model == "force3" else 0.0
 
+    def dist_est_for_hover(self, hover_thrust: float) -> DistEst:
+        """The estimate under which a level vehicle at rest needs the thrust ``hover_thrust`` [N]
+        (a measured hover thrust, in the units of the commands): the force ``(M+m) g - U``
+        along e3 (``force3``), or that much along the thrust axis (``thrust``: b_hat), inside the
+        projection's bound ``dist_bound``."""
+        veh = self.vehicle
+        vertical = veh.total_mass * veh.gravity - hover_thrust
+        vertical = max(-self.gains.dist_bound, min(self.gains.dist_bound, vertical))
+        return (0.0, 0.0, vertical) if self.gains.disturbance_model == "force3" else vertical
+
     def advance_dist_est(self, dist_est: DistEst, rate: DistEst, dt: float) -> DistEst:
         """One explicit Euler step ``dist_est + dt rate`` of the estimator (a sampled-data loop
         advances it once per control tick with the tick's rate), kept within the projection's

@@ -30,6 +30,7 @@ class EventKind(enum.Enum):
     MASS_SWITCH = "mass_switch"
     ABORT = "abort"
     LANDED = "landed"
+    LIFTOFF = "liftoff"
     FAILSAFE = "failsafe"
     NOTICE = "notice"
 
@@ -174,6 +175,17 @@ class Landed(Payload):
 
 
 @dataclass(frozen=True)
+class LiftedOff(Payload):
+    """The vehicle's ground phase ended (lift-off detected) after ``ground_s`` [s] on the ground,
+    at ``position`` [m] moving at ``velocity`` [m/s], where the take-off starts."""
+
+    kind: ClassVar[EventKind] = EventKind.LIFTOFF
+    ground_s: float
+    position: Vec3
+    velocity: Vec3
+
+
+@dataclass(frozen=True)
 class FailsafeFired(Payload):
     """A failsafe of the MAVLink flight fired: its ``cause``, ``reason``, the ``action`` taken and
     its ``result`` (one line each), and measured figures (``details``: (name, value) pairs, e.g. the
@@ -205,7 +217,7 @@ class Notice(Payload):
 PAYLOADS: dict[EventKind, type[Payload]] = {
     p.kind: p
     for p in (PhaseStarted, GatePaused, GateResumed, GraspAttempted, GraspFinished, GraspChecked, Released,
-              MassSwitched, Aborted, Landed, FailsafeFired, Notice)
+              MassSwitched, Aborted, Landed, LiftedOff, FailsafeFired, Notice)
 }
 
 

@@ -34,6 +34,7 @@ from aeromanip.mission.events import (
     GraspChecked,
     GraspFinished,
     Landed,
+    LiftedOff,
     MassSwitched,
     MissionEvent,
     Payload,
@@ -42,7 +43,7 @@ from aeromanip.mission.events import (
 )
 from aeromanip.mission.mission_model import Mission, ObjectSpec
 from aeromanip.mission.phase_reference import FixedDirection, Phase, PhaseReference
-from aeromanip.mission.trajectory import DirectionBlend, Segment, segment_duration
+from aeromanip.mission.trajectory import DirectionBlend, Segment, launch, segment_duration
 from aeromanip.vehicles.vehicle import GRASP, LAND, RELEASE, ActionKind, ActionOutcome, VehicleAction
 
 ScriptStep = Phase | VehicleAction
@@ -76,6 +77,10 @@ LIFT_CHECK_NOISE_FACTOR = 3.0
 LIFT_CHECK_NOISE_WINDOW = 2.0  # s
 # Time held at the grasp point for the gripper to close before the mass switch [s].
 LIFT_CHECK_GRIPPER_WAIT = 0.35
+# Longest wait on the ground for a vehicle with a ground phase to lift off [s] (then: abort).
+LIFTOFF_WAIT = 30.0
+# Peak deceleration [m/s^2] of the take-off reference that starts at the lift-off velocity.
+LAUNCH_BRAKE_ACC = 3.0
 # A mission that has not ended after this many seconds beyond its nominal length is aborted.
 MISSION_OVERRUN_LIMIT = 300.0
 
@@ -142,9 +147,14 @@ class MissionExecutor:
     :attr:`controller` for the tick."""
 
     def __init__(self, mission: Mission, controller: DecoupledController, t0: float, emit: EventSink,
-                 lift_check: bool = False, gripper_reports_state: bool = True) -> None:
+                 lift_check: bool = False, gripper_reports_state: bool = True, ground_phase: bool = False) -> None:
         self.mission = mission
         self.lift_check = lift_check
+        self.ground_phase = ground_phase
+        """The vehicle takes off through a ground phase of its own: the script waits at home
+        ("liftoff") until :meth:`lifted_off`, then the take-off starts where the vehicle is, at
+        its velocity (:func:`aeromanip.mission.trajectory.launch`)."""
+        self._liftoff_state: VehicleState | None = None
         self.gripper_reports_state = gripper_reports_state
         """Whether a grasp's outcome says the gripper has closed (else only that it accepted)."""
         self.vertical_dist_est = 0.0
@@ -194,6 +204,16 @@ class MissionExecutor:
         self._pos, self._dir = end, phase.end_dir
         return phase
 
+    def _launch(self, end: Vec3, speed: float, phase_dir: Vec3) -> Phase:
+        """The take-off from the lift-off state (position and velocity) to ``end``."""
+        st = self._liftoff_state
+        assert st is not None
+        path = launch(st.quad_pos, st.quad_vel, end, speed, LAUNCH_BRAKE_ACC)
+        dir_path = self._direction(phase_dir, path.duration)
+        phase = Phase("takeoff", None, path, dir_path, path.duration)
+        self._pos, self._dir = end, phase.end_dir
+        return phase
+
     def _hold(self, name: str, task: int | None, duration: float, phase_dir: Vec3, gated: bool = False) -> Phase:
         dir_path = self._direction(phase_dir, duration)
         phase = Phase(name, task, Segment(self._pos, self._pos, duration), dir_path, duration, gated)
@@ -207,7 +227,11 @@ class MissionExecutor:
         dirs = prof.link_dir
         home = m.world.home
         cruise = prof.cruise_altitude
-        yield self._move("takeoff", None, (home[0], home[1], cruise), prof.descent_speed, dirs.cruise)
+        if self.ground_phase:
+            yield self._hold("liftoff", None, LIFTOFF_WAIT, dirs.cruise)
+            yield self._launch((home[0], home[1], cruise), prof.descent_speed, dirs.cruise)
+        else:
+            yield self._move("takeoff", None, (home[0], home[1], cruise), prof.descent_speed, dirs.cruise)
         for i, task in enumerate(m.tasks):
             obj = m.object(task.pick)
             target = m.target(task.place)
@@ -327,6 +351,15 @@ class MissionExecutor:
         self._script = self._abort_script()
         self._stopping = True
 
+    def lifted_off(self, t: float, state: VehicleState) -> None:
+        """The vehicle's ground phase is over: end the "liftoff" wait, the take-off starts from ``state``."""
+        self._t = t
+        if self.reference.phase.name != "liftoff" or self._aborting:
+            return
+        self._liftoff_state = state
+        self.emit(t, "liftoff", None, LiftedOff(t - self._phase_started, state.quad_pos, state.quad_vel))
+        self._next_phase(t)
+
     def stop(self, t: float, reason: str) -> None:
         """End the mission at once (a failsafe has already made the vehicle safe)."""
         self._t = t
@@ -403,7 +436,11 @@ class MissionExecutor:
         stats.peak_pos_err_m = max(stats.peak_pos_err_m, err)
         prog.peak_pos_err_m = max(prog.peak_pos_err_m, err)
         if not self._aborting:
-            reason = self._safety(state, err)
+            # on the ground phase's thrust the vehicle climbs away from its rest position by
+            # design: only its horizontal error is a tracking error there
+            liftoff = self.reference.phase.name == "liftoff"
+            reason = self._safety(state, math.hypot(state.quad_pos[0] - ref.quad_pos[0][0],
+                                                    state.quad_pos[1] - ref.quad_pos[0][1]) if liftoff else err)
             if reason is not None:
                 self.abort(reason)
         action = self._step_phase(t, err, ref)
@@ -429,6 +466,10 @@ class MissionExecutor:
             self._lift_failed = True  # a missed grasp with the mass switched climbs: stop at once
             self._pos, self._dir = ref.quad_pos[0], ref.link_dir[0]
             return self._next_phase(t)
+        if phase.name == "liftoff":
+            if t - self._phase_started > phase.duration and not self._aborting:
+                self.abort(f"no lift-off within {phase.duration:g} s")
+            return None
         if warp.target == 1.0 and self.reference.progress(t) >= phase.duration - 1e-9:
             return self._next_phase(t)
         if t - self._phase_started > phase.duration + PHASE_OVERRUN_LIMIT and not self._aborting:

@@ -48,7 +48,9 @@ class Director(Protocol):
     ``update(t, state, dist_est)`` advances the director to the tick (state at the tick, b_hat)
     and returns an action to start, or None; ``action_finished(t, outcome)`` hands it the outcome
     of the action it asked for and returns the next action, or None; ``stop(t, reason)`` ends the
-    run at once (a failsafe has made the vehicle safe); ``done`` is True when the run is over.
+    run at once (a failsafe has made the vehicle safe); ``lifted_off(t, state)`` tells it that a
+    vehicle with a ground phase (``LoopHooks.airborne``) has lifted off; ``done`` is True when the
+    run is over.
     """
 
     @property
@@ -65,6 +67,8 @@ class Director(Protocol):
     def action_finished(self, t: float, outcome: ActionOutcome) -> VehicleAction | None: ...
 
     def stop(self, t: float, reason: str) -> None: ...
+
+    def lifted_off(self, t: float, state: VehicleState) -> None: ...
 
 
 StopCheck = Callable[[float, VehicleState], "str | None"]
@@ -229,10 +233,18 @@ class Peaks:
 
 @dataclass(frozen=True)
 class LoopHooks:
-    """What a real vehicle adds to the loop: the per-tick stop check (failsafes) and pacing."""
+    """What a real vehicle adds to the loop: the per-tick stop check (failsafes), pacing, and
+    ``airborne`` for a vehicle whose take-off starts with a ground phase of its own (the MAVLink
+    backends: thrust ramp, level attitude): False until it has lifted off. Until then the
+    controller's commands are not flown, so at lift-off the loop restarts the disturbance
+    estimate, from the hover thrust the ground phase measured (``hover_thrust`` [N], None: not
+    measured; :meth:`DecoupledController.dist_est_for_hover`) or else from zero, and tells the
+    director (:meth:`Director.lifted_off`)."""
 
     stop_check: StopCheck | None = None
     pace: Pacer | None = None
+    airborne: Callable[[], bool] | None = None
+    hover_thrust: Callable[[], float | None] | None = None
 
 
 @dataclass
@@ -291,6 +303,7 @@ def run_loop(
     correct: Callable[[VehicleState], VehicleState] | None = None
     stage = compensator if compensator is not None and compensator.active else None
     memory: CompensationMemory | None = None
+    on_ground = hooks.airborne is not None
     while True:
         t = vehicle.time
         state = vehicle.state()
@@ -303,6 +316,14 @@ def run_loop(
             if reason is not None:
                 director.stop(t, reason)
                 break
+        if on_ground and hooks.airborne is not None and hooks.airborne():
+            on_ground = False
+            hover = None if hooks.hover_thrust is None else hooks.hover_thrust()
+            # the estimate integrated errors the vehicle could not fly: restart it
+            ctrl = director.controller
+            dist_est = ctrl.zero_dist_est() if hover is None else ctrl.dist_est_for_hover(hover)
+            memory = None
+            director.lifted_off(t, state)
         if pending:
             outcome = vehicle.action_outcome()
             if outcome is not None:

@@ -233,13 +233,19 @@ def fly_mission(mission: Mission, run: MavlinkRun, events: EventSink,
         notice(f"armed in {backend.mode}; flying at {rate:g} Hz (Ctrl-C: {mission.safety.safe_action})")
         previous = signal.signal(signal.SIGINT, monitor.interrupt)
         try:
+            hooks = LoopHooks(stop_check=failsafe_check, airborne=lambda: not backend.in_ground_phase,
+                              hover_thrust=backend.measured_hover_n)
             result = run_mission(mission, vehicle, recorder=log, events=on_event, backend=run.backend,
-                                 hooks=LoopHooks(stop_check=failsafe_check), lift_check=lift_check)  # fmt: skip
+                                 hooks=hooks, lift_check=lift_check)  # fmt: skip
         except KeyboardInterrupt:
             notice(backend.failsafe(safe_action), "error")
             raise
         finally:
             signal.signal(signal.SIGINT, previous)
+        measured = backend.measured_hover_norm
+        if measured is not None:
+            notice(f"take-off: hover thrust measured on the ground {measured:.3f}, calibration {cal.hover_norm:.3f} "
+                   f"({100 * (measured / cal.hover_norm - 1):+.1f} %)")
         if backend.streaming and backend.health().armed:
             # the script ended in the air (an abort with hold) or the landing was not accepted
             notice(f"end of the run in the air: {backend.failsafe(safe_action)}", "warning")

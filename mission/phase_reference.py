@@ -9,7 +9,7 @@ from typing import Protocol
 from aeromanip.controller.references import Derivs
 from aeromanip.controller.types import RefSample
 from aeromanip.controller.vec3 import ZERO, Vec3
-from aeromanip.mission.trajectory import DirectionBlend, Segment, TimeWarp, warp_derivs
+from aeromanip.mission.trajectory import DirectionBlend, Launch, Segment, TimeWarp, warp_derivs
 
 
 class Path(Protocol):
@@ -31,7 +31,7 @@ class Phase:
 
     name: str
     task: int | None
-    pos_path: Segment
+    pos_path: Segment | Launch
     dir_path: DirectionBlend | FixedDirection
     duration: float
     gated: bool = False

@@ -81,8 +81,9 @@ def run_mission(
         if events is not None:
             events(event)
 
+    ground_phase = hooks is not None and hooks.airborne is not None
     executor = MissionExecutor(mission, mission_controller(mission), vehicle.time, emit, lift_check=lift_check,
-                               gripper_reports_state=vehicle.reports_gripper_state)
+                               gripper_reports_state=vehicle.reports_gripper_state, ground_phase=ground_phase)
     timing = LoopTiming(mission.control.rate_hz, mission.control.torque_rate_hz)
     params = compensation if compensation is not None else mission_compensation(mission)
     run = run_loop(executor, vehicle, timing, recorder=recorder, hooks=hooks,

@@ -137,6 +137,9 @@ class ScenarioScript:
     def stop(self, t: float, reason: str) -> None:
         self.done = True
 
+    def lifted_off(self, t: float, state: VehicleState) -> None:
+        """A scenario flies the simulator, which has no ground phase."""
+
 
 def run_scenario(sc: Scenario, recorder: TickRecorder | None = None, events: EventSink = no_events) -> ScenarioResult:
     """Simulate ``sc`` and return its spec-§13 summary and a trace; ``recorder`` gets every tick,

@@ -17,6 +17,7 @@ from aeromanip.mission.events import (
     GraspChecked,
     GraspFinished,
     Landed,
+    LiftedOff,
     MassSwitched,
     MissionEvent,
     Notice,
@@ -98,6 +99,9 @@ def describe(event: MissionEvent) -> str | None:
         return f"FAILSAFE ({p.cause}): {p.reason}; {p.result}"
     if isinstance(p, Landed):
         return "landed"
+    if isinstance(p, LiftedOff):
+        return (f"  lifted off after {p.ground_s:.2f} s on the ground, at {p.position[2]:.3f} m climbing "
+                f"{p.velocity[2]:.2f} m/s")
     if isinstance(p, Notice):
         return p.message
     return None
