@@ -1,10 +1,18 @@
 """The take-off's ground phase (vehicles/mavlink/ground_phase.py): pure functions, checked against
 a rigid body lifting off a ground with the hover calibration wrong by -10..+10 %, and against a
-ground like ArduCopter SITL's, which holds the frame until it is released at speed."""
+ground like ArduCopter SITL's, which holds the frame until it is released at speed; and the
+mission's side of it (mission/executor.py): the "liftoff" wait and the take-off from the lift-off
+state."""
 
 from __future__ import annotations
 
 import pytest
+from aeromanip.controller.types import VehicleState
+from aeromanip.controller.vec3 import norm, sub
+from aeromanip.mission.events import LiftedOff, MissionEvent
+from aeromanip.mission.executor import LIFTOFF_WAIT, MissionExecutor
+from aeromanip.mission.mission_file import load_example
+from aeromanip.mission.runner import mission_controller
 from aeromanip.vehicles.mavlink.ground_phase import (
     GRAVITY,
     GroundPhase,
@@ -12,6 +20,7 @@ from aeromanip.vehicles.mavlink.ground_phase import (
     ground_thrust,
     onset_lag_s,
 )
+from aeromanip.vehicles.simulator import rest_state
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -103,6 +112,21 @@ def test_a_launched_vehicle_is_lifted_off_once_its_climb_rate_has_settled() -> N
     assert high.lifted_off
 
 
+def test_a_launched_vehicle_that_slows_below_the_lift_off_speed_still_lifts_off() -> None:
+    """Launched at 0.25 m/s on a measured hover a little below the true one, it slows gently: the
+    launch holds, and it is handed over once settled."""
+    params = GroundPhaseParams()
+    phase = GroundPhase(0.0, 1.0, 0.4, 0.38, True, 0.2)
+    t, v = 1.0, 0.25
+    for _ in range(20):
+        t += DT
+        phase = ground_thrust(params, phase, t, 0.05, v, 0.4)
+        if phase.lifted_off:
+            break
+        v -= 0.2 * DT
+    assert phase.lifted_off and v < params.liftoff_speed_m_s
+
+
 def test_onset_lag_is_the_rigid_body_rise_time() -> None:
     """z(t) = (g r / h) t^3 / 6 reaches onset_m at the lag."""
     params = GroundPhaseParams()
@@ -117,3 +141,54 @@ def test_bad_ground_phase_parameters_are_refused() -> None:
         GroundPhaseParams(start_frac=1.2)
     with pytest.raises(ValueError, match="onset_m"):
         GroundPhaseParams(onset_m=0.5)
+
+
+# -- the mission's side: the "liftoff" wait and the take-off from the lift-off state -------------
+def _executor(events: list[MissionEvent]) -> MissionExecutor:
+    mission = load_example("sitl-ardupilot")
+    return MissionExecutor(mission, mission_controller(mission), 0.0, events.append, ground_phase=True)
+
+
+def _state(pos: tuple[float, float, float], vel: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> VehicleState:
+    s = rest_state(pos, (0.0, 0.0, 1.0), 0.1)
+    return VehicleState(s.quad_pos, vel, s.load_pos, vel, s.attitude)
+
+
+def test_the_mission_waits_on_the_ground_then_takes_off_from_the_lift_off_state() -> None:
+    events: list[MissionEvent] = []
+    ex = _executor(events)
+    assert ex.reference.phase.name == "liftoff"
+    t = 0.0
+    for k in range(200):  # 4 s on the ground, then climbing 0.6 m on the ground phase's thrust
+        t = k * DT
+        z = 0.0 if k < 150 else 0.012 * (k - 150)
+        ex.update(t, _state((0.01, -0.01, z), (0.0, 0.0, 0.6 if k >= 150 else 0.0)), (0.0, 0.0, 0.0))
+    assert ex.reference.phase.name == "liftoff" and not ex.progress.aborted  # the climb is no tracking error
+    assert ex.progress.peak_pos_err_m == 0.0 and ex.progress.phases[0].peak_pos_err_m > 0.5
+    lift = _state((0.01, -0.01, 0.6), (0.02, 0.0, 1.2))
+    ex.lifted_off(t, lift)
+    assert ex.reference.phase.name == "takeoff"
+    ref = ex.reference.sample(t)
+    assert norm(sub(ref.quad_pos[0], lift.quad_pos)) < 1e-9 and norm(sub(ref.quad_pos[1], lift.quad_vel)) < 1e-9
+    end = ex.reference.phase.end_pos
+    assert end == (0.0, 0.0, ex.mission.profile.cruise_altitude)
+    lifted = [e.payload for e in events if isinstance(e.payload, LiftedOff)]
+    assert len(lifted) == 1 and lifted[0].ground_s == pytest.approx(t) and lifted[0].velocity == lift.quad_vel
+    ex.lifted_off(t + DT, lift)  # a second report changes nothing
+    assert ex.reference.phase.name == "takeoff" and len([e for e in events if isinstance(e.payload, LiftedOff)]) == 1
+
+
+def test_no_lift_off_within_the_wait_aborts_and_lands() -> None:
+    events: list[MissionEvent] = []
+    ex = _executor(events)
+    t = 0.0
+    while t <= LIFTOFF_WAIT + 1.0:
+        ex.update(t, _state((0.0, 0.0, 0.0)), (0.0, 0.0, 0.0))
+        t += DT
+    assert ex.progress.aborted and ex.progress.reason == f"no lift-off within {LIFTOFF_WAIT:g} s"
+
+
+def test_a_horizontal_drift_on_the_ground_phase_is_still_held_to_max_pos_err() -> None:
+    ex = _executor([])
+    ex.update(0.0, _state((0.6, 0.0, 0.3)), (0.0, 0.0, 0.0))
+    assert ex.progress.aborted and "max_pos_err" in (ex.progress.reason or "")

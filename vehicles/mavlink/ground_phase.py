@@ -83,7 +83,7 @@ class GroundPhase:
     ``thrust_norm`` the thrust to send; ``hover_norm``: the measured hover thrust (None before the
     rise onset); ``rising``: past ``rise_sign_m`` (the slow ramp); ``climb_rate``: the previous
     climb rate [m/s]; ``lifted_off``: over; ``settled_since``: since when a launched vehicle's
-    climb rate has been settled."""
+    climb rate has been settled; ``launched``: it has climbed at ``liftoff_speed_m_s`` (for good)."""
 
     start_s: float
     t: float | None = None
@@ -93,6 +93,7 @@ class GroundPhase:
     climb_rate: float = 0.0
     lifted_off: bool = False
     settled_since: float | None = None
+    launched: bool = False
 
 
 def onset_lag_s(params: GroundPhaseParams, hover_norm: float) -> float:
@@ -116,13 +117,12 @@ def ground_thrust(params: GroundPhaseParams, phase: GroundPhase, t: float, rise_
         ramping = max(0.0, t - phase.start_s - params.spool_s)
         lag = min(onset_lag_s(params, hover_norm), ramping)
         measured = max(0.0, phase.thrust_norm - params.ramp_frac_per_s * hover_norm * lag)
-    was_launched = phase.climb_rate >= params.liftoff_speed_m_s
-    launched = was_launched or climb_rate >= params.liftoff_speed_m_s
-    settled = launched and phase.t is not None and t > phase.t and \
+    launched = phase.launched or climb_rate >= params.liftoff_speed_m_s
+    settled = phase.launched and phase.t is not None and t > phase.t and \
         abs(climb_rate - phase.climb_rate) <= params.settled_acc_m_s2 * (t - phase.t)
-    since = (t if phase.settled_since is None else phase.settled_since) if settled and was_launched else None
+    since = (t if phase.settled_since is None else phase.settled_since) if settled else None
     if rise_m >= params.liftoff_rise_m or (since is not None and t - since >= params.settle_s):
-        return GroundPhase(phase.start_s, t, phase.thrust_norm, measured, True, climb_rate, True, since)
+        return GroundPhase(phase.start_s, t, phase.thrust_norm, measured, True, climb_rate, True, since, launched)
     rising = phase.rising or rise_m >= params.rise_sign_m
     if launched:
         thrust = phase.thrust_norm if measured is None else min(phase.thrust_norm, measured)
@@ -133,4 +133,4 @@ def ground_thrust(params: GroundPhaseParams, phase: GroundPhase, t: float, rise_
         step = t - max(phase.t, phase.start_s + params.spool_s)
         thrust = phase.thrust_norm + rate * hover_norm * max(0.0, step)
     thrust = min(thrust, params.cap_frac * hover_norm, 1.0)
-    return GroundPhase(phase.start_s, t, thrust, measured, rising, climb_rate, False, since)
+    return GroundPhase(phase.start_s, t, thrust, measured, rising, climb_rate, False, since, launched)
