@@ -434,11 +434,13 @@ class MissionExecutor:
         stats.samples += 1
         stats.sum_sq_err += err * err
         stats.peak_pos_err_m = max(stats.peak_pos_err_m, err)
-        prog.peak_pos_err_m = max(prog.peak_pos_err_m, err)
+        # on the ground phase's thrust the vehicle climbs away from its rest position by design:
+        # the "liftoff" wait's error is its own (in its phase's figures), not a tracking error,
+        # and only its horizontal part is checked against max_pos_err
+        liftoff = self.reference.phase.name == "liftoff"
+        if not liftoff:
+            prog.peak_pos_err_m = max(prog.peak_pos_err_m, err)
         if not self._aborting:
-            # on the ground phase's thrust the vehicle climbs away from its rest position by
-            # design: only its horizontal error is a tracking error there
-            liftoff = self.reference.phase.name == "liftoff"
             reason = self._safety(state, math.hypot(state.quad_pos[0] - ref.quad_pos[0][0],
                                                     state.quad_pos[1] - ref.quad_pos[0][1]) if liftoff else err)
             if reason is not None:

@@ -16,7 +16,9 @@ from aeromanip.controller.link_law import link_law
 from aeromanip.controller.params import ParameterError, weight_sized_dist_bound
 from aeromanip.controller.references import CircleRef, CompositeRef, SwingDirRef
 from aeromanip.controller.transforms import cm_reference
+from aeromanip.controller.types import RefSample
 from aeromanip.vehicles.plant import list_to_state, plant_rhs, rk4_step, state_to_list
+from aeromanip.vehicles.simulator import rest_state
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
@@ -317,3 +319,23 @@ def test_weight_sized_bound_and_the_thrust_margin_check() -> None:
                                 gains=replace(FORCE3, dist_bound=12.0))
     with pytest.raises(ParameterError, match="^dist_bound:"):
         heavy.with_load_mass(0.0)
+
+
+@settings(deadline=None, max_examples=40)
+@given(model=st.sampled_from(["force3", "thrust"]), weight_frac=fl(0.9, 1.1))
+def test_the_estimate_for_a_measured_hover_thrust_makes_that_thrust_hover(model: str, weight_frac: float) -> None:
+    """At lift-off the loop restarts the estimate from the hover thrust the ground phase measured:
+    at rest, level, on the reference, the law then commands exactly that thrust (while the
+    difference to the weight is within dist_bound); beyond, the estimate stays at the bound."""
+    veh = VehicleParams(quad_mass=3.0, load_mass=0.01, link_length=0.1)
+    bound = weight_sized_dist_bound(veh, 0.05)
+    ctl = DecoupledController(veh, replace(FORCE3, disturbance_model=model, dist_bound=bound, proj_margin=0.1))
+    state = rest_state((0.0, 0.0, 1.0), (0.0, 0.0, 1.0), veh.link_length)
+    ref = RefSample(((0.0, 0.0, 1.0), (0.0,) * 3, (0.0,) * 3, (0.0,) * 3), ((0.0, 0.0, 1.0),) + ((0.0,) * 3,) * 3, 0.0)
+    hover = weight_frac * veh.total_mass * veh.gravity
+    est = ctl.dist_est_for_hover(hover)
+    thrust = ctl.evaluate(state, ref, est).command.thrust
+    expected = veh.total_mass * veh.gravity - max(-bound, min(bound, veh.total_mass * veh.gravity - hover))
+    assert thrust == pytest.approx(expected, rel=1e-9)
+    if abs(veh.total_mass * veh.gravity - hover) <= bound:
+        assert thrust == pytest.approx(hover, rel=1e-9)

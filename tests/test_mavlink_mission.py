@@ -269,6 +269,11 @@ def test_the_mission_completes_over_mavlink(procs, tmp_path: Path, autopilot: st
     assert topics == sim_channels(mission, tmp_path)
     assert backend in str(info)
     assert summary["outcome"] == "success" and summary["link"]["loop_rate_hz"] > 0.0
+    # the take-off went through the backend's ground phase: a "liftoff" wait, then the take-off
+    # from where the sim vehicle lifted off, tracked within 3 cm
+    assert [p["name"] for p in summary["phases"][:2]] == ["liftoff", "takeoff"]
+    assert summary["phases"][1]["peak_pos_err_m"] <= 0.03, summary["phases"][:2]
+    assert any(kind == "liftoff" for _, kind, _ in sv.events())
 
 
 @pytest.mark.slow
