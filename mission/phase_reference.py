@@ -12,6 +12,7 @@ from aeromanip.controller.types import RefSample
 from aeromanip.controller.vec3 import ZERO, Vec3
 from aeromanip.mission.trajectory import (
     DirectionBlend,
+    Launch,
     Segment,
     TimeWarp,
     WarpState,
@@ -40,7 +41,7 @@ class Phase:
 
     name: str
     task: int | None
-    pos_path: Segment
+    pos_path: Segment | Launch
     dir_path: DirectionBlend | FixedDirection
     duration: float
     gated: bool = False
@@ -79,8 +80,11 @@ class PhaseReference:
             blend, start, duration = True, dp.start, dp.duration
         else:
             blend, start, duration = False, dp.direction, 0.0
-        pos, direction = self._sample(seg.start, seg.end, seg.duration, blend, start, ph.end_dir, duration,
-                                      self.warp.sample(t))
+        warp = self.warp.sample(t)
+        if isinstance(seg, Launch):  # a take-off in motion (the MAVLink ground phase): the plain path only
+            _, direction = phase_sample(seg.start, seg.end, seg.duration, blend, start, ph.end_dir, duration, warp)
+            return RefSample(warp_derivs(seg.derivatives(warp[0]), warp), direction, self.heading)
+        pos, direction = self._sample(seg.start, seg.end, seg.duration, blend, start, ph.end_dir, duration, warp)
         return RefSample(pos, direction, self.heading)
 
 

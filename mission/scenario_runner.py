@@ -139,6 +139,9 @@ class ScenarioScript:
     def stop(self, t: float, reason: str) -> None:
         self.done = True
 
+    def lifted_off(self, t: float, state: VehicleState) -> None:
+        """A scenario flies the simulator, which has no ground phase."""
+
 
 def run_scenario(sc: Scenario, recorder: TickRecorder | None = None, events: EventSink = no_events,
                  fast: bool = False) -> ScenarioResult:
