@@ -10,9 +10,9 @@
   ``no_leftover_threads`` fails a test that leaves a MAVLink thread running (the MAVLink test
   modules use it for every test).
 - The parallel runs' groups (pytest-xdist, ``--dist loadgroup``): the tests that fly in real
-  time (MAVLink links, SITL firmware, the live view, wall-clock pacing) share one group and so run
-  one after the other on one worker, where the other workers' CPU-bound simulations cannot
-  squeeze two of them into the same core; every other module is a group of its own, so that its
+  time against our sim vehicle (MAVLink links, the live view, wall-clock pacing) share one group
+  and so run one after the other on one worker; the flights of the real firmware (SITL, the
+  bridge) are a second such group; every other module is a group of its own, so that its
   module-scoped fixtures are computed once.
 """
 
@@ -32,15 +32,25 @@ from aeromanip.vehicles.sitl import ARDUPILOT_ENV, PX4_ENV
 from mavlink_sim import LENGTH, MASS, SPEED, free_port
 from processes import Proc
 
-REALTIME_PREFIXES = ("test_mavlink_", "test_sitl_", "test_bridge_")
+REALTIME_PREFIXES = ("test_mavlink_", "test_bridge_protocols", "test_sitl_launch")
 REALTIME_MODULES = frozenset({"test_logs_live", "test_logs_sigkill", "test_run_live"})
+FIRMWARE_PREFIXES = ("test_sitl_flights", "test_sitl_failsafes", "test_bridge_sitl")
+"""Flights of the real firmware: a group of their own, one after the other, beside the other
+real-time group (the firmware keeps its own clock or steps in lockstep with the bridge, so a
+second real-time test on the other core does not move its results; splitting the two groups
+keeps the suite's wall time near half its serial time)."""
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
         module = item.path.stem
-        realtime = module in REALTIME_MODULES or module.startswith(REALTIME_PREFIXES)
-        item.add_marker(pytest.mark.xdist_group("realtime" if realtime else module))
+        if module.startswith(FIRMWARE_PREFIXES):
+            group = "firmware"
+        elif module in REALTIME_MODULES or module.startswith(REALTIME_PREFIXES):
+            group = "realtime"
+        else:
+            group = module
+        item.add_marker(pytest.mark.xdist_group(group))
 
 
 def _firmware(env: str, what: str) -> Path:

@@ -131,6 +131,7 @@ def test_the_firmware_reads_our_imu_and_attitude_and_stands_at_home(firmware: tu
     assert errors["position_norm_m"]["rms"] < 0.01 and errors["attitude_rad"]["rms"] < tilt
 
 
+@pytest.mark.sitl_long
 def test_take_off_and_hover(firmware: tuple[str, Path], tmp_path: Path) -> None:
     """Up to 1 m in the firmware's own position mode (at 3x real time), then 10 s of hover: the
     truth holds the setpoint within 5 cm on average (10 cm at worst), the estimate is within 2 cm

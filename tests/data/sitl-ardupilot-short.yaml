@@ -50,6 +50,7 @@ safety:
   max_pos_err: 0.6
   battery_min: 0.2
   safe_action: land
+  max_state_age: 0.5      # s: the CI host runs other tests beside this flight
 
 simulator:
   physics_step: 0.001
