@@ -360,14 +360,7 @@ def _pruned(response: VehicleResponse, history: tuple[AppliedCommand, ...],
             anchor: float) -> tuple[AppliedCommand, ...]:
     """The commands still needed: from the one in effect at ``anchor`` minus the longest dead time."""
     dead = max((m.dead_time for m in response.channels if m is not None), default=0.0)
-    need = anchor - dead
-    keep = 0
-    for k, entry in enumerate(history):
-        if entry.t <= need:
-            keep = k
-        else:
-            break
-    return history[keep:]
+    return history[_last_at_or_before(history, anchor - dead):]
 
 
 def _walk(model: LinearResponse, z: Modes, t0: float, history: Sequence[AppliedCommand], channel: int,
@@ -395,13 +388,18 @@ def _walk(model: LinearResponse, z: Modes, t0: float, history: Sequence[AppliedC
 
 def _in_effect(history: Sequence[AppliedCommand], t: float) -> AppliedCommand:
     """The command in effect just after ``t`` (the first one before the history starts)."""
+    return history[_last_at_or_before(history, t)]
+
+
+def _last_at_or_before(history: Sequence[AppliedCommand], t: float) -> int:
+    """The index of the last command applied at or before ``t`` (0 when none was)."""
     k = 0
     for i, e in enumerate(history):
         if e.t <= t:
             k = i
         else:
             break
-    return history[k]
+    return k
 
 
 def _mean_torque(history: Sequence[AppliedCommand], a: float, b: float) -> Vec3:
