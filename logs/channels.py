@@ -118,6 +118,14 @@ def _f(name: str, kind: FieldKind, unit: str = "", description: str = "", choice
 
 _T = _f("t", "number", "s", "the run's clock: simulated time, or the host's monotonic time on a vehicle")
 
+_RIGID_BODY_FIELDS = (
+    _f("quad_pos", "vec3", "m", "P, quadrotor position (world, z up)"),
+    _f("quad_vel", "vec3", "m/s", "V, quadrotor velocity"),
+    _f("load_pos", "vec3", "m", "p, load position"),
+    _f("load_vel", "vec3", "m/s", "v, load velocity"),
+    _f("attitude", "mat3", "", "R, rotation body (FLU) -> world, row-major"),
+)
+"""The state of the quadrotor and its load, as /vehicle/state and /vehicle/truth both carry it."""
 _COMMAND_FIELDS = (
     _T,
     _f("tick", "string", "", "which loop issued the command", ("control", "torque")),
@@ -131,11 +139,7 @@ CHANNELS: dict[str, Channel] = {
     for c in (
         Channel(STATE, "aeromanip.VehicleState", "The vehicle state as the controller saw it", (
             _T,
-            _f("quad_pos", "vec3", "m", "P, quadrotor position (world, z up)"),
-            _f("quad_vel", "vec3", "m/s", "V, quadrotor velocity"),
-            _f("load_pos", "vec3", "m", "p, load position"),
-            _f("load_vel", "vec3", "m/s", "v, load velocity"),
-            _f("attitude", "mat3", "", "R, rotation body (FLU) -> world, row-major"),
+            *_RIGID_BODY_FIELDS,
             _f("thrust_dir", "vec3", "", "r = R e3, unit thrust direction", derived=True),
             _f("link_dir", "vec3", "", "n = (P - p)/|P - p|, unit link direction", derived=True),
             _f("link_rate", "vec3", "rad/s", "w = S(n)(V - v)/|P - p|, the link's angular velocity", derived=True),
@@ -190,11 +194,7 @@ CHANNELS: dict[str, Channel] = {
         Channel(TRUTH, "aeromanip.VehicleTruth", "The true state of a simulated vehicle whose state estimate "
                 "comes from elsewhere (an autopilot flying the simulator: /vehicle/state is its estimate)", (
             _T,
-            _f("quad_pos", "vec3", "m", "P, quadrotor position (world, z up)"),
-            _f("quad_vel", "vec3", "m/s", "V, quadrotor velocity"),
-            _f("load_pos", "vec3", "m", "p, load position"),
-            _f("load_vel", "vec3", "m/s", "v, load velocity"),
-            _f("attitude", "mat3", "", "R, rotation body (FLU) -> world, row-major"),
+            *_RIGID_BODY_FIELDS,
             _f("body_rate", "vec3", "rad/s", "the quadrotor's angular velocity, body frame FLU"),
             _f("specific_force", "vec3", "m/s^2", "what an accelerometer at the quadrotor measures, body frame FLU"),
             _f("thrust", "number", "N", "the rotors' total thrust"),
