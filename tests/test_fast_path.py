@@ -173,6 +173,7 @@ def test_shipped_mission_same_summary_and_state(example: str) -> None:
     assert states[0] == states[1]
 
 
+@pytest.mark.long  # 16 s; the shipped missions' equality on both paths stays in the default run
 def test_sweep_outcomes_do_not_depend_on_the_path() -> None:
     """A sweep of the CI's perturbations (load mass +-10 %, gusts x1.5): every run's summary is
     the same on the compiled and the plain path."""

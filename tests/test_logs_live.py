@@ -113,6 +113,7 @@ def test_a_client_lists_the_channels_and_receives_state_and_tf() -> None:
         live.close()
 
 
+@pytest.mark.long  # 20 s; test_run_live's client and the SIGKILL/recover tests stay in the default run
 def test_viewers_that_leave_or_never_read_lose_nothing_of_the_log(tmp_path: Path) -> None:
     """The same run logged alone and through a tee with a live view whose one client subscribes to
     everything and never reads, and whose other client disconnects mid-run: identical messages."""

@@ -256,7 +256,9 @@ def test_stalled_telemetry_fires_the_failsafe_and_lands(procs, tmp_path: Path) -
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("moved", [False, True])
+# the missed-grasp case (three lift checks, 18 s) is `long`: the built-in simulator's missed-grasp test
+# and the SITL lift-check tests (-m sitl) cover it; the held case stays in the default run
+@pytest.mark.parametrize("moved", [False, pytest.param(True, marks=pytest.mark.long)])
 def test_without_a_gripper_state_the_grasp_is_confirmed_by_lifting(procs, tmp_path: Path, moved: bool) -> None:
     """The sim vehicle only acknowledges DO_GRIPPER; the runner lifts slowly after the mass switch.
     With the box 20 cm away from where the mission says, every grasp misses: each is detected,
