@@ -261,9 +261,13 @@ def fly_mission(mission: Mission, run: MavlinkRun, events: EventSink,
         finally:
             signal.signal(signal.SIGINT, previous)
         measured = backend.measured_hover_norm
+        ground = backend.ground_phase_state
         if measured is not None:
             notice(f"take-off: hover thrust measured on the ground {measured:.3f}, calibration {cal.hover_norm:.3f} "
                    f"({100 * (measured / cal.hover_norm - 1):+.1f} %)")
+        elif ground is not None and ground.lifted_off:
+            notice(f"take-off: hover thrust not measured: the estimate wandered {ground.ground_spread_m:.3f} m and "
+                   f"{ground.ground_speed_m_s:.2f} m/s while the vehicle stood; calibration {cal.hover_norm:.3f} kept")
         if backend.streaming and backend.health().armed:
             # the script ended in the air (an abort with hold) or the landing was not accepted
             notice(f"end of the run in the air: {backend.failsafe(safe_action)}", "warning")

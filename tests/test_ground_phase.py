@@ -6,6 +6,9 @@ state."""
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
+
 import pytest
 from aeromanip.controller.types import VehicleState
 from aeromanip.controller.vec3 import norm, sub
@@ -27,18 +30,27 @@ from hypothesis import strategies as st
 DT = 0.02  # the control period [s]
 
 
+EstimateError = Callable[[float], tuple[float, float]]
+
+
 def lift_off(params: GroundPhaseParams, hover_cal: float, hover_true: float, held_until_m_s: float = 0.0,
-             limit_s: float = 40.0) -> tuple[GroundPhase, float, list[float]]:  # fmt: skip
+             limit_s: float = 40.0, estimate_error: EstimateError | None = None,
+             rose: list[float] | None = None) -> tuple[GroundPhase, float, list[float]]:  # fmt: skip
     """Fly the ground phase on a rigid body (1 kg) standing on a rigid ground: it rises once its
     thrust exceeds its weight (``hover_true``, normalised). ``held_until_m_s`` > 0: a ground like
     ArduCopter SITL's, which holds the body (position clamped, the upward velocity kept) until
-    that speed. Returns the final phase, the time and the thrust sent at every step."""
+    that speed. ``estimate_error(t)``: what the reported height and climb rate are off by.
+    Returns the final phase, the time and the thrust sent at every step; ``rose`` receives the
+    time the body first rose 1 cm."""
     phase = GroundPhase(0.0)
     z = vz = hidden = 0.0
     thrusts = []
     t = 0.0
     while t < limit_s:
-        phase = ground_thrust(params, phase, t, z, vz, hover_cal)
+        dz, dvz = (0.0, 0.0) if estimate_error is None else estimate_error(t)
+        phase = ground_thrust(params, phase, t, z + dz, vz + dvz, hover_cal)
+        if rose is not None and not rose and z >= 0.01:
+            rose.append(t)
         if phase.lifted_off:
             return phase, t, thrusts
         thrusts.append(phase.thrust_norm)
@@ -70,6 +82,55 @@ def test_the_ramp_lifts_off_and_measures_the_hover_thrust_whatever_the_calibrati
     assert max(thrusts) <= params.cap_frac * cal + 1e-12
     assert phase.hover_norm is not None
     assert abs(phase.hover_norm / true - 1.0) < 0.015, (phase.hover_norm, true)
+
+
+def px4_sih_ground_estimate(t: float) -> tuple[float, float]:
+    """What EKF2's height and climb rate are off by on PX4 SIH's ground after arming, the worst of
+    four ULogs against the truth: the climb rate rises to 0.3 m/s within 1 s, holds for 8 s and
+    decays over 1 s (height +2.7 m), with a 0.05 m/s, 2 s wander on top."""
+    w = math.pi
+    wander_z, wander_v = 0.05 / w * math.sin(w * t), 0.05 * math.cos(w * t)
+    if t < 1.0:
+        return 0.15 * t * t + wander_z, 0.3 * t + wander_v
+    if t < 9.0:
+        return 0.15 + 0.3 * (t - 1.0) + wander_z, 0.3 + wander_v
+    s = min(t - 9.0, 1.0)
+    return 2.55 + 0.3 * s - 0.15 * s * s + wander_z, 0.3 * (1.0 - s) + wander_v
+
+
+def test_an_estimate_that_wanders_on_the_ground_does_not_end_the_phase_before_the_lift_off() -> None:
+    """PX4 SIH's numbers (hover 0.4905, calibration 0.5, 1 s spool-up) with EKF2's ground drift:
+    handed over only after the body has really risen, within 2 s of it, the thrust below the cap;
+    the onset cannot be told from the wander, so no hover thrust is claimed. Without the floor
+    (``floor_frac`` 0, no noise allowance) the same estimate ends the phase on the ground."""
+    params = GroundPhaseParams(spool_s=1.0)
+    rose: list[float] = []
+    phase, t, thrusts = lift_off(params, 0.5, 0.4905, estimate_error=px4_sih_ground_estimate, rose=rose)
+    assert phase.lifted_off and rose, f"no lift-off in {t:.1f} s"
+    assert rose[0] <= t <= rose[0] + 2.0, (rose, t)
+    assert max(thrusts) <= params.cap_frac * 0.5 + 1e-12
+    assert phase.hover_norm is None
+    assert phase.ground_spread_m > 0.3 and phase.ground_speed_m_s > 0.3
+    naive = GroundPhaseParams(spool_s=1.0, floor_frac=0.0, noise_factor=0.0)
+    rose = []
+    early, t_early, _ = lift_off(naive, 0.5, 0.4905, estimate_error=px4_sih_ground_estimate, rose=rose)
+    assert early.lifted_off and not rose and t_early < 5.0
+
+
+@settings(max_examples=20, deadline=None)
+@given(error=st.floats(-0.09, 0.09), noise=st.floats(0.0, 0.0005))
+def test_a_quiet_estimate_keeps_the_tests_at_their_own_figures(error: float, noise: float) -> None:
+    """An estimate that wanders under half a millimetre on the ground (ArduCopter SITL's: 0.1 mm)
+    leaves the onset test at ``onset_m`` and the hover thrust measured within 1.5 %."""
+    params = GroundPhaseParams(spool_s=2.5)
+    true = 0.36
+
+    def quiet(t: float) -> tuple[float, float]:
+        return noise * math.sin(7.0 * t), 0.0
+
+    phase, _, _ = lift_off(params, true * (1.0 + error), true, estimate_error=quiet)
+    assert phase.lifted_off and phase.hover_norm is not None
+    assert abs(phase.hover_norm / true - 1.0) < 0.015
 
 
 def test_nothing_above_the_start_thrust_before_the_motors_have_spooled_up() -> None:
@@ -141,6 +202,8 @@ def test_bad_ground_phase_parameters_are_refused() -> None:
         GroundPhaseParams(start_frac=1.2)
     with pytest.raises(ValueError, match="onset_m"):
         GroundPhaseParams(onset_m=0.5)
+    with pytest.raises(ValueError, match="floor_frac"):
+        GroundPhaseParams(floor_frac=1.5)
 
 
 # -- the mission's side: the "liftoff" wait and the take-off from the lift-off state -------------

@@ -541,6 +541,12 @@ class MavlinkBackend(abc.ABC):
         return self._streaming
 
     @property
+    def ground_phase_state(self) -> GroundPhase | None:
+        """The ground phase as it last stood (None before arming): the thrust it sent, the hover
+        thrust it measured and the estimate's wander it saw while the vehicle stood."""
+        return self._ground
+
+    @property
     def in_ground_phase(self) -> bool:
         """Whether setpoints still go out as the ground phase's level attitude (before lift-off)."""
         return self._ground_phase

@@ -27,6 +27,20 @@ in the air. Instead, with ``h`` the hover calibration (normalised):
    mission's controller takes over there, its reference starting at the measured position and
    velocity and its disturbance estimate at the measured hover thrust.
 
+Before any of these tests the thrust must reach ``floor_frac h`` (the ground floor): below it the
+vehicle counts as standing whatever its estimate says (a calibration up to ``1/floor_frac`` too
+high still lifts off above it). Meanwhile the rest height follows the estimate, and the
+estimate's wander on the ground is measured: the spread of its height and its largest climb rate
+(magnitude). Every test (onset, slow ramp, launch, ``liftoff_rise_m``) then adds ``noise_factor``
+times that wander to its own figure, so that an estimate which moves while the vehicle stands
+does not fire it, and the onset measures the hover thrust only on a quiet estimate (``noise_factor``
+times the spread within ``onset_m``). PX4 SIH's EKF2 is not quiet: on SIH's ground after arming its
+accelerometer reads 0.1-0.2 m/s^2 off g and its height runs off by 0.25-1.3 m, up or down, at up
+to 0.39 m/s over 2-9 s while the truth stays put (ULogs against the truth). There no hover thrust
+is claimed (the calibration stands) and the launch, at the drift's climb rate plus margin, ends the
+phase after the vehicle has really lifted off. ArduCopter SITL's estimate wanders 0.1 mm and 0 m/s
+on the ground: its tests keep their own figures.
+
 ArduCopter SITL's ground holds the frame until its internal climb rate exceeds one millimetre per
 physics step (``SIM_Aircraft::update_dynamics``: on the ground the position is clamped while an
 upward velocity is kept, and a downward acceleration is zeroed), and its reported state creeps
@@ -36,7 +50,7 @@ at 1.1-1.6 m/s. Step 4 hands over once that release has been seen, not during th
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 GRAVITY = 9.80665
 
@@ -67,6 +81,10 @@ class GroundPhaseParams:
     """How long the climb rate must have been settled [s]."""
     liftoff_rise_m: float = 0.6
     """Height above the rest position that counts as lift-off whatever the climb rate [m]."""
+    floor_frac: float = 0.9
+    """Thrust below which the vehicle counts as standing, as a fraction of the hover calibration."""
+    noise_factor: float = 1.5
+    """The rise and launch tests add this many times the estimate's wander below the floor."""
 
     def __post_init__(self) -> None:
         if not 0.0 < self.start_frac <= 1.0 <= self.cap_frac or self.spool_s < 0.0 or \
@@ -75,6 +93,8 @@ class GroundPhaseParams:
                              f"0 <= creep_frac_per_s <= ramp_frac_per_s > 0, got {self}")  # fmt: skip
         if not 0.0 < self.onset_m <= self.rise_sign_m < self.liftoff_rise_m:
             raise ValueError(f"ground phase: expected 0 < onset_m <= rise_sign_m < liftoff_rise_m, got {self}")
+        if not 0.0 <= self.floor_frac <= 1.0 or self.noise_factor < 0.0:
+            raise ValueError(f"ground phase: expected 0 <= floor_frac <= 1 and noise_factor >= 0, got {self}")
 
 
 @dataclass(frozen=True)
@@ -83,7 +103,11 @@ class GroundPhase:
     ``thrust_norm`` the thrust to send; ``hover_norm``: the measured hover thrust (None before the
     rise onset); ``rising``: past ``rise_sign_m`` (the slow ramp); ``climb_rate``: the previous
     climb rate [m/s]; ``lifted_off``: over; ``settled_since``: since when a launched vehicle's
-    climb rate has been settled; ``launched``: it has climbed at ``liftoff_speed_m_s`` (for good)."""
+    climb rate has been settled; ``launched``: it has climbed at ``liftoff_speed_m_s`` (for good);
+    ``above_floor``: the thrust has reached the ground floor (for good); ``rest_m``: the rest height
+    (the last one measured below the floor, relative to the caller's); ``ground_low_m`` /
+    ``ground_high_m``: the lowest and highest height and ``ground_speed_m_s`` the largest climb
+    rate (magnitude) the estimate reported below the floor."""
 
     start_s: float
     t: float | None = None
@@ -94,43 +118,96 @@ class GroundPhase:
     lifted_off: bool = False
     settled_since: float | None = None
     launched: bool = False
+    above_floor: bool = False
+    rest_m: float = 0.0
+    ground_low_m: float | None = None
+    ground_high_m: float | None = None
+    ground_speed_m_s: float = 0.0
+
+    @property
+    def ground_spread_m(self) -> float:
+        """How far the estimated height wandered while the vehicle stood below the floor [m]."""
+        if self.ground_low_m is None or self.ground_high_m is None:
+            return 0.0
+        return self.ground_high_m - self.ground_low_m
 
 
-def onset_lag_s(params: GroundPhaseParams, hover_norm: float) -> float:
+@dataclass(frozen=True)
+class RiseTests:
+    """The heights [m] and the climb rate [m/s] the rise tests use: the parameters' own figures
+    plus ``noise_factor`` times the estimate's wander on the ground; ``quiet``: the wander is
+    small enough (``noise_factor`` times its spread within ``onset_m``) for the onset to measure
+    the hover thrust."""
+
+    onset_m: float
+    rise_sign_m: float
+    liftoff_speed_m_s: float
+    liftoff_rise_m: float
+    quiet: bool
+
+
+def rise_tests(params: GroundPhaseParams, phase: GroundPhase) -> RiseTests:
+    """The rise tests for an estimate that wandered as ``phase`` measured below the floor."""
+    spread = params.noise_factor * phase.ground_spread_m
+    return RiseTests(params.onset_m + spread, params.rise_sign_m + spread,
+                     params.liftoff_speed_m_s + params.noise_factor * phase.ground_speed_m_s,
+                     params.liftoff_rise_m + spread, spread <= params.onset_m)
+
+
+def onset_lag_s(params: GroundPhaseParams, hover_norm: float, onset_m: float | None = None) -> float:
     """How long after the ramping thrust passed the weight a rigid body at rest has risen
-    ``onset_m``: ``(6 onset_m h / (g r))^(1/3)`` with ``r`` the ramp (normalised per second) and
-    ``h`` the hover thrust (normalised), whose thrust gives g."""
+    ``onset_m`` (default: the parameters'): ``(6 onset_m h / (g r))^(1/3)`` with ``r`` the ramp
+    (normalised per second) and ``h`` the hover thrust (normalised), whose thrust gives g."""
     rate = params.ramp_frac_per_s * hover_norm
-    return float((6.0 * params.onset_m * hover_norm / (GRAVITY * rate)) ** (1.0 / 3.0))
+    height = params.onset_m if onset_m is None else onset_m
+    return float((6.0 * height * hover_norm / (GRAVITY * rate)) ** (1.0 / 3.0))
+
+
+def _ramped(params: GroundPhaseParams, phase: GroundPhase, t: float, hover_norm: float, rising: bool) -> float:
+    """The ramp's thrust at ``t`` for a vehicle that has not launched (normalised); ``rising``:
+    past the rise sign (the slow ramp)."""
+    if t < phase.start_s + params.spool_s or phase.t is None:
+        return params.start_frac * hover_norm
+    rate = params.creep_frac_per_s if rising else params.ramp_frac_per_s
+    step = t - max(phase.t, phase.start_s + params.spool_s)
+    return phase.thrust_norm + rate * hover_norm * max(0.0, step)
 
 
 def ground_thrust(params: GroundPhaseParams, phase: GroundPhase, t: float, rise_m: float, climb_rate: float,
                   hover_norm: float) -> GroundPhase:
     """The next state of the ground phase at vehicle time ``t`` with the vehicle ``rise_m`` above
-    its rest height, climbing at ``climb_rate`` [m/s] (both z up), ``hover_norm`` the hover
-    calibration: its ``thrust_norm`` is what to send (normalised 0..1), ``lifted_off`` whether
-    the phase has ended, ``hover_norm`` the hover thrust measured at the rise onset."""
+    its rest height (as the caller measured it at arming), climbing at ``climb_rate`` [m/s] (both
+    z up), ``hover_norm`` the hover calibration: its ``thrust_norm`` is what to send (normalised
+    0..1), ``lifted_off`` whether the phase has ended, ``hover_norm`` the hover thrust measured at
+    the rise onset."""
     if phase.lifted_off:
         return phase
+    cap = min(params.cap_frac * hover_norm, 1.0)
+    if not phase.above_floor and phase.thrust_norm < params.floor_frac * hover_norm:
+        low = rise_m if phase.ground_low_m is None else min(phase.ground_low_m, rise_m)
+        high = rise_m if phase.ground_high_m is None else max(phase.ground_high_m, rise_m)
+        return replace(phase, t=t, thrust_norm=min(_ramped(params, phase, t, hover_norm, False), cap),
+                       climb_rate=climb_rate, rest_m=rise_m, ground_low_m=low, ground_high_m=high,
+                       ground_speed_m_s=max(phase.ground_speed_m_s, abs(climb_rate)))  # fmt: skip
+    tests = rise_tests(params, phase)
+    rise = rise_m - phase.rest_m
     measured = phase.hover_norm
-    if measured is None and rise_m >= params.onset_m:
+    if measured is None and tests.quiet and rise >= tests.onset_m:
         ramping = max(0.0, t - phase.start_s - params.spool_s)
-        lag = min(onset_lag_s(params, hover_norm), ramping)
+        lag = min(onset_lag_s(params, hover_norm, tests.onset_m), ramping)
         measured = max(0.0, phase.thrust_norm - params.ramp_frac_per_s * hover_norm * lag)
-    launched = phase.launched or climb_rate >= params.liftoff_speed_m_s
+    launched = phase.launched or climb_rate >= tests.liftoff_speed_m_s
     settled = phase.launched and phase.t is not None and t > phase.t and \
         abs(climb_rate - phase.climb_rate) <= params.settled_acc_m_s2 * (t - phase.t)
     since = (t if phase.settled_since is None else phase.settled_since) if settled else None
-    if rise_m >= params.liftoff_rise_m or (since is not None and t - since >= params.settle_s):
-        return GroundPhase(phase.start_s, t, phase.thrust_norm, measured, True, climb_rate, True, since, launched)
-    rising = phase.rising or rise_m >= params.rise_sign_m
-    if launched:
+    lifted = rise >= tests.liftoff_rise_m or (since is not None and t - since >= params.settle_s)
+    rising = phase.rising or rise >= tests.rise_sign_m
+    if lifted:
+        thrust = phase.thrust_norm
+    elif launched:
         thrust = phase.thrust_norm if measured is None else min(phase.thrust_norm, measured)
-    elif t < phase.start_s + params.spool_s or phase.t is None:
-        thrust = params.start_frac * hover_norm
     else:
-        rate = params.creep_frac_per_s if rising else params.ramp_frac_per_s
-        step = t - max(phase.t, phase.start_s + params.spool_s)
-        thrust = phase.thrust_norm + rate * hover_norm * max(0.0, step)
-    thrust = min(thrust, params.cap_frac * hover_norm, 1.0)
-    return GroundPhase(phase.start_s, t, thrust, measured, rising, climb_rate, False, since, launched)
+        thrust = _ramped(params, phase, t, hover_norm, rising)
+    return replace(phase, t=t, thrust_norm=min(thrust, cap), hover_norm=measured, rising=rising or lifted,
+                   climb_rate=climb_rate, lifted_off=lifted, settled_since=since, launched=launched,
+                   above_floor=True)  # fmt: skip
