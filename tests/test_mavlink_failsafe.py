@@ -13,7 +13,7 @@ from aeromanip.vehicles.mavlink.failsafe import FailsafeCause, FailsafeLimits, F
 from aeromanip.vehicles.mavlink.link import MavlinkLink, mavlink
 from aeromanip.vehicles.mavlink.mission_vehicle import MissionVehicle
 from aeromanip.vehicles.vehicle import LAND
-from mavlink_sim import take_off, wait_for
+from mavlink_sim import altitude_hold, fly, take_off, wait_for
 
 pytestmark = pytest.mark.usefixtures("no_leftover_threads")
 
@@ -41,6 +41,32 @@ def test_all_well_is_no_trip_and_the_geofence_trips_with_the_safe_action(sim, co
     assert trip.action is SafeAction.LAND and "land commanded" in trip.result
     assert not v.backend.streaming
     assert wait_for(lambda: srv.mode == "LAND", 2.0)
+
+
+def test_before_lift_off_the_geofence_has_no_floor_and_after_it_the_floor_holds(sim, connect) -> None:
+    """A vehicle standing in its ground phase below the fence's floor (an estimate drifting down,
+    as PX4 SIH's EKF2 does) trips nothing; once lifted off, the same floor trips."""
+    srv, port = sim("px4")
+    v = MissionVehicle(connect(port))
+    floor_above = limits(geofence_min=(-5.0, -5.0, 0.5))
+    v.backend.enter_control_mode(Command(0.0, (0.0, 0.0, 0.0)))
+    v.backend.arm()
+    assert v.backend.in_ground_phase and v.state().quad_pos[2] < 0.5
+    assert FailsafeMonitor(v, floor_above).check(v.state()) is None
+    end = v.backend.time + 20.0
+    while v.backend.in_ground_phase and v.backend.time < end:
+        fly(v.backend, 0.1, altitude_hold(1.0))
+    assert not v.backend.in_ground_phase, "no lift-off"
+    fly(v.backend, 2.0, altitude_hold(1.0))
+    trip = FailsafeMonitor(v, limits(geofence_min=(-5.0, -5.0, 2.0))).check(v.state())
+    assert trip is not None and trip.cause is FailsafeCause.GEOFENCE and "quadrotor at" in trip.reason
+
+
+def test_without_a_floor_the_walls_and_the_ceiling_still_hold() -> None:
+    lim = limits()
+    assert lim.inside((0.0, 0.0, -9.0), floor=False) and not lim.inside((0.0, 0.0, -9.0))
+    for p in ((5.1, 0.0, -9.0), (0.0, -5.1, -9.0), (0.0, 0.0, 3.1)):
+        assert not lim.inside(p, floor=False), p
 
 
 def test_a_trip_is_latched_and_commands_once(sim, connect) -> None:

@@ -4,7 +4,10 @@
 (:meth:`FailsafeMonitor.interrupt`), the backend's watchdog, a pilot take-over (the vehicle left
 the commanded mode), a stale state, a stalled loop (host time between two checks), the
 quadrotor or the link tip outside the geofence box, the battery below its minimum. Nothing is
-checked while a landing runs (the autopilot has the vehicle; Ctrl-C still counts).
+checked while a landing runs (the autopilot has the vehicle; Ctrl-C still counts). Before
+lift-off (the backend's ground phase) the box has no floor: the vehicle stands on the ground
+(arming checked it inside the box), so a position below the floor is the estimate drifting
+(PX4 SIH's EKF2 sank 0.6 m on the ground within 3 s of arming); the walls and the ceiling hold.
 
 On the first cause found it stops the setpoint stream and commands the safe action (after a
 take-over: nothing, the pilot has the vehicle), and returns a :class:`FailsafeTrip`; the trip is
@@ -59,9 +62,12 @@ class FailsafeLimits:
         if not all(lo <= hi for lo, hi in zip(self.geofence_min, self.geofence_max, strict=True)):
             raise ValueError(f"geofence: min {self.geofence_min} is not below max {self.geofence_max}")
 
-    def inside(self, p: Vec3) -> bool:
-        """Whether ``p`` is inside the geofence box (the faces count as inside)."""
-        return all(lo <= x <= hi for lo, x, hi in zip(self.geofence_min, p, self.geofence_max, strict=True))
+    def inside(self, p: Vec3, floor: bool = True) -> bool:
+        """Whether ``p`` is inside the geofence box (the faces count as inside); ``floor`` False:
+        below the box's floor counts as inside (a vehicle standing on the ground)."""
+        lo_z = self.geofence_min[2] if floor else -math.inf
+        lows = (self.geofence_min[0], self.geofence_min[1], lo_z)
+        return all(lo <= x <= hi for lo, x, hi in zip(lows, p, self.geofence_max, strict=True))
 
 
 @dataclass(frozen=True)
@@ -134,8 +140,9 @@ class FailsafeMonitor:
         if gap is not None and gap > lim.loop_stall_s:
             return (FailsafeCause.LOOP_STALL, f"control loop stalled for {gap:.2f} s (limit {lim.loop_stall_s:g} s)",
                     (("gap_s", gap),))  # fmt: skip
+        standing = v.backend.in_ground_phase
         for what, p in (("quadrotor", state.quad_pos), ("link tip", state.load_pos)):
-            if not lim.inside(p):
+            if not lim.inside(p, floor=not standing):
                 return FailsafeCause.GEOFENCE, f"{what} at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m left the geofence", ()
         if h.battery_fraction is not None and h.battery_fraction < lim.battery_min:
             return (FailsafeCause.BATTERY, f"battery at {100 * h.battery_fraction:.0f} %, below the minimum "
