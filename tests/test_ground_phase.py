@@ -85,23 +85,36 @@ def test_the_ramp_lifts_off_and_measures_the_hover_thrust_whatever_the_calibrati
 
 
 def px4_sih_ground_estimate(t: float) -> tuple[float, float]:
-    """What EKF2's height and climb rate are off by on PX4 SIH's ground after arming, the worst of
-    four ULogs against the truth: the climb rate rises to 0.3 m/s within 1 s, holds for 8 s and
-    decays over 1 s (height +2.7 m), with a 0.05 m/s, 2 s wander on top."""
+    """What EKF2's height and climb rate are off by on PX4 SIH's ground after arming, after four
+    ULogs against the truth: the climb rate rises to 0.3 m/s over 2.5 s, holds until 9 s and
+    decays over 1 s (height +2.5 m), with a 0.05 m/s, 2 s wander on top."""
     w = math.pi
     wander_z, wander_v = 0.05 / w * math.sin(w * t), 0.05 * math.cos(w * t)
-    if t < 1.0:
-        return 0.15 * t * t + wander_z, 0.3 * t + wander_v
+    if t < 2.5:
+        return 0.06 * t * t + wander_z, 0.12 * t + wander_v
     if t < 9.0:
-        return 0.15 + 0.3 * (t - 1.0) + wander_z, 0.3 + wander_v
+        return 0.375 + 0.3 * (t - 2.5) + wander_z, 0.3 + wander_v
     s = min(t - 9.0, 1.0)
-    return 2.55 + 0.3 * s - 0.15 * s * s + wander_z, 0.3 * (1.0 - s) + wander_v
+    return 2.325 + 0.3 * s - 0.15 * s * s + wander_z, 0.3 * (1.0 - s) + wander_v
+
+
+@pytest.mark.parametrize("cal_error", [-0.08, 0.0, 0.08])
+def test_a_drifting_estimate_ends_the_phase_only_after_the_lift_off_whatever_the_calibration(cal_error: float) -> None:
+    """EKF2's ground drift on PX4 SIH with the hover calibration 8 % off either way: handed over
+    only after the body has really risen, within 2 s of it."""
+    true = 0.4905
+    rose: list[float] = []
+    phase, t, _ = lift_off(GroundPhaseParams(spool_s=1.0), true * (1.0 + cal_error), true,
+                           estimate_error=px4_sih_ground_estimate, rose=rose)  # fmt: skip
+    assert phase.lifted_off and rose, f"no lift-off in {t:.1f} s"
+    assert rose[0] <= t <= rose[0] + 2.0, (rose, t)
 
 
 def test_an_estimate_that_wanders_on_the_ground_does_not_end_the_phase_before_the_lift_off() -> None:
     """PX4 SIH's numbers (hover 0.4905, calibration 0.5, 1 s spool-up) with EKF2's ground drift:
     handed over only after the body has really risen, within 2 s of it, the thrust below the cap;
-    the onset cannot be told from the wander, so no hover thrust is claimed. Without the floor
+    the onset cannot be told from the wander, so no hover thrust is claimed and the ramp does not
+    slow. Without the floor
     (``floor_frac`` 0, no noise allowance) the same estimate ends the phase on the ground."""
     params = GroundPhaseParams(spool_s=1.0)
     rose: list[float] = []
@@ -111,6 +124,8 @@ def test_an_estimate_that_wanders_on_the_ground_does_not_end_the_phase_before_th
     assert max(thrusts) <= params.cap_frac * 0.5 + 1e-12
     assert phase.hover_norm is None
     assert phase.ground_spread_m > 0.3 and phase.ground_speed_m_s > 0.3
+    rise_k = round(rose[0] / DT)  # the ramp never slowed: the rise it waits for cannot be seen
+    assert thrusts[rise_k] == pytest.approx(0.5 * (params.start_frac + params.ramp_frac_per_s * (rose[0] - 1.0)))
     naive = GroundPhaseParams(spool_s=1.0, floor_frac=0.0, noise_factor=0.0)
     rose = []
     early, t_early, _ = lift_off(naive, 0.5, 0.4905, estimate_error=px4_sih_ground_estimate, rose=rose)

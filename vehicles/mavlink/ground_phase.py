@@ -37,8 +37,11 @@ does not fire it, and the onset measures the hover thrust only on a quiet estima
 times the spread within ``onset_m``). PX4 SIH's EKF2 is not quiet: on SIH's ground after arming its
 accelerometer reads 0.1-0.2 m/s^2 off g and its height runs off by 0.25-1.3 m, up or down, at up
 to 0.39 m/s over 2-9 s while the truth stays put (ULogs against the truth). There no hover thrust
-is claimed (the calibration stands) and the launch, at the drift's climb rate plus margin, ends the
-phase after the vehicle has really lifted off. ArduCopter SITL's estimate wanders 0.1 mm and 0 m/s
+is claimed (the calibration stands), the ramp does not slow (the rise it waits for cannot be
+seen: in a slow ramp the launch came 4-5 s after the truth lifted off), no height ends the phase
+(the drift would reach any), and only the launch, at the drift's climb rate plus margin, ends it,
+after the vehicle has really lifted off (a vehicle that never climbs is aborted by the mission's
+lift-off wait and landed). ArduCopter SITL's estimate wanders 0.1 mm and 0 m/s
 on the ground: its tests keep their own figures.
 
 ArduCopter SITL's ground holds the frame until its internal climb rate exceeds one millimetre per
@@ -50,6 +53,7 @@ at 1.1-1.6 m/s. Step 4 hands over once that release has been seen, not during th
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 GRAVITY = 9.80665
@@ -137,7 +141,8 @@ class RiseTests:
     """The heights [m] and the climb rate [m/s] the rise tests use: the parameters' own figures
     plus ``noise_factor`` times the estimate's wander on the ground; ``quiet``: the wander is
     small enough (``noise_factor`` times its spread within ``onset_m``) for the onset to measure
-    the hover thrust."""
+    the hover thrust, the rise to slow the ramp and ``liftoff_rise_m`` to end the phase (on a
+    wandering estimate it is infinite: a height that drifts on could reach any figure)."""
 
     onset_m: float
     rise_sign_m: float
@@ -149,9 +154,10 @@ class RiseTests:
 def rise_tests(params: GroundPhaseParams, phase: GroundPhase) -> RiseTests:
     """The rise tests for an estimate that wandered as ``phase`` measured below the floor."""
     spread = params.noise_factor * phase.ground_spread_m
+    quiet = spread <= params.onset_m
     return RiseTests(params.onset_m + spread, params.rise_sign_m + spread,
                      params.liftoff_speed_m_s + params.noise_factor * phase.ground_speed_m_s,
-                     params.liftoff_rise_m + spread, spread <= params.onset_m)
+                     params.liftoff_rise_m + spread if quiet else math.inf, quiet)
 
 
 def onset_lag_s(params: GroundPhaseParams, hover_norm: float, onset_m: float | None = None) -> float:
@@ -201,7 +207,7 @@ def ground_thrust(params: GroundPhaseParams, phase: GroundPhase, t: float, rise_
         abs(climb_rate - phase.climb_rate) <= params.settled_acc_m_s2 * (t - phase.t)
     since = (t if phase.settled_since is None else phase.settled_since) if settled else None
     lifted = rise >= tests.liftoff_rise_m or (since is not None and t - since >= params.settle_s)
-    rising = phase.rising or rise >= tests.rise_sign_m
+    rising = phase.rising or (tests.quiet and rise >= tests.rise_sign_m)  # a wandering estimate shows no rise
     if lifted:
         thrust = phase.thrust_norm
     elif launched:
