@@ -28,7 +28,7 @@ from collections.abc import Callable, Iterable
 from functools import cache
 from typing import Any, NamedTuple
 
-from aeromanip.controller import bounded_di, cm_law, decoupled, estimator, heading, link_law, transforms, vec3
+from aeromanip.controller import bounded_di, cm_law, decoupled, estimator, heading, link_law, rk4, transforms, vec3
 from aeromanip.controller.decoupled import LawKernels
 from aeromanip.mission import phase_reference, trajectory
 from aeromanip.mission.phase_reference import PhaseSampler
@@ -99,8 +99,8 @@ def compile_functions(functions: Iterable[Callable[..., Any]]) -> dict[str, Any]
 PLANT_FUNCTIONS = (
     vec3.add, vec3.sub, vec3.scale, vec3.axpy, vec3.dot, vec3.cross, vec3.norm, vec3.normalized, vec3.perp,
     vec3.column, vec3.orthonormalized,
-    plant.plant_rhs, plant.plant_step, plant.locked_rhs, plant.locked_step, plant.stage21, plant.rk4_sum21,
-    plant.stage15, plant.rk4_sum15, plant.full_to_locked, plant.locked_to_full, plant.constraint_drift,
+    plant.plant_rhs, plant.plant_step, plant.locked_rhs, plant.locked_step, rk4.stage21, rk4.rk4_sum21,
+    rk4.stage15, rk4.rk4_sum15, plant.full_to_locked, plant.locked_to_full, plant.constraint_drift,
     plant.projected_onto_constraints,
     sim_world.highest_surface, turbulence.gust_step, turbulence.gust_force,
     simulator.state_is_finite, simulator.drift_breaks_down, simulator.needs_projection, simulator.lifts_off,

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from aeromanip.controller import vec3
+from aeromanip.controller import rk4, vec3
 from aeromanip.controller.decoupled import PLAIN_LAW, DecoupledController, LawOutput
 from aeromanip.controller.params import Gains
 from aeromanip.controller.types import Command, RefSample, VehicleState
@@ -206,7 +206,7 @@ def test_compiling_leaves_the_plain_functions_plain() -> None:
     """compile_functions returns compiled copies; the modules keep their Python functions (the
     plain path stays the reference), and a copy sees the other copies by name."""
     compiled = compile_functions([vec3.scale, vec3.dot, vec3.norm, vec3.normalized, vec3.perp, vec3.column, vec3.cross,
-                                  vec3.orthonormalized, plant.stage15, plant.rk4_sum15, plant.locked_rhs,
+                                  vec3.orthonormalized, rk4.stage15, rk4.rk4_sum15, plant.locked_rhs,
                                   plant.full_to_locked, plant.locked_to_full, plant.locked_step])
     assert type(plant.locked_step).__name__ == "function"
     s = state_to_tuple(rest_state((0.0, 0.0, 1.0), (0.0, 0.0, 1.0), 0.5))
