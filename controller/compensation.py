@@ -26,20 +26,36 @@ body axes (FLU), as a vehicle's rate loop does (``body_rate = R^T quad_rate``).
 
 from __future__ import annotations
 
-import bisect
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
+from typing import Any, NamedTuple
 
 from aeromanip.controller.linear_response import LinearResponse, Modes, scaled_time
 from aeromanip.controller.params import ParameterError, VehicleParams, require_non_negative, require_positive
+from aeromanip.controller.predictor import (
+    INPUTS,
+    MODEL_SIZE,
+    OUT_SIZE,
+    PITCH,
+    PITCH_TORQUE,
+    ROLL,
+    ROLL_TORQUE,
+    ROW_SIZE,
+    THRUST,
+    YAW,
+    ModelConstants,
+    ResponseTable,
+    last_acting,
+    predicted,
+)
 from aeromanip.controller.transforms import DecoupledCoords, PlantCoords, decoupled_to_plant, plant_to_decoupled
 from aeromanip.controller.types import Command, DistEst, VehicleState
 from aeromanip.controller.vec3 import ZERO, Mat3, Vec3, matTvec, matvec, norm, scale
 
 CHANNELS = ("roll_rate", "pitch_rate", "yaw_rate", "thrust", "roll_torque", "pitch_torque")
-"""The modelled channels, in the order of :attr:`VehicleResponse.channels`."""
-_ROLL, _PITCH, _YAW, _THRUST, _ROLL_TQ, _PITCH_TQ = range(6)
+"""The modelled channels, in the order of :attr:`VehicleResponse.channels` (their indices:
+``controller/predictor.py``'s ROLL ... PITCH_TORQUE)."""
 
 
 @dataclass(frozen=True)
@@ -84,7 +100,7 @@ class VehicleResponse:
     def body_rates(self) -> bool:
         """Whether the rates are modelled on body axes (any rate or torque-reaction response)."""
         c = self.channels
-        return any(c[i] is not None for i in (_ROLL, _PITCH, _YAW, _ROLL_TQ, _PITCH_TQ))
+        return any(c[i] is not None for i in (ROLL, PITCH, YAW, ROLL_TORQUE, PITCH_TORQUE))
 
     def with_time_scale(self, factor: float) -> VehicleResponse:
         """Every time constant, dead time and the state delay ``factor`` times longer (a model
@@ -146,13 +162,16 @@ class AppliedCommand:
     body_rate: Vec3
     body_torque: Vec3
     control: bool = True
+    row: tuple[float, ...] = field(init=False, repr=False, compare=False)
+    """The command as the predictor's kernels read it (``controller/predictor.py``): the time, the
+    six channels' inputs, the world rate and the joint torque."""
+
+    def __post_init__(self) -> None:
+        b, q, w, tq = self.body_rate, self.body_torque, self.quad_rate, self.link_torque
+        object.__setattr__(self, "row", (self.t, b[0], b[1], b[2], self.thrust, q[0], q[1], *w, *tq))
 
     def channel_input(self, channel: int) -> float:
-        if channel == _THRUST:
-            return self.thrust
-        if channel < _THRUST:
-            return self.body_rate[channel]
-        return self.body_torque[channel - _ROLL_TQ]
+        return self.row[INPUTS + channel]
 
 
 @dataclass(frozen=True)
@@ -187,18 +206,54 @@ class Prediction:
     torque_state: VehicleState | None = None
 
 
+def _as_is(x: Any, *_: Any) -> Any:
+    """A buffer of the plain path: the Python list itself."""
+    return x
+
+
+class PredictorKernels(NamedTuple):
+    """The functions the predictor's inner loops run (``controller/predictor.py``) and how its
+    buffers are made: these plain ones on Python lists (:data:`PLAIN_PREDICTOR`), or the same
+    functions compiled on numpy arrays (``mission/fast_compile.py``), with the same results.
+
+    floats, ints, complexes: a buffer of a list (of rows of ``width``, when given); zeros: ``rows``
+    rows of ``width`` zeros (complex ones with ``complex_``); listed: the nested lists of Python
+    numbers of a buffer."""
+
+    predict: Callable[..., None]
+    floats: Callable[..., Any]
+    ints: Callable[..., Any]
+    complexes: Callable[..., Any]
+    zeros: Callable[[int, int, bool], Any]
+    listed: Callable[[Any], Any]
+
+
+def _zero_rows(rows: int, width: int, complex_: bool) -> list[list[Any]]:
+    """A buffer of the plain path: ``rows`` lists of ``width`` zeros."""
+    zero = 0j if complex_ else 0.0
+    return [[zero] * width for _ in range(rows)]
+
+
+PLAIN_PREDICTOR = PredictorKernels(predicted, _as_is, _as_is, _as_is, _zero_rows, _as_is)
+
+
 @dataclass(frozen=True)
 class Compensator:
     """The stage for one loop: ``params`` and the loop's control period [s] and torque period [s]
-    (the joint torque's hold; the control period when the torque is held with the rest)."""
+    (the joint torque's hold; the control period when the torque is held with the rest), and the
+    predictor's kernels (plain, or compiled: the same results)."""
 
     params: CompensationParams
     period: float
     torque_period: float
+    kernels: PredictorKernels = PLAIN_PREDICTOR
 
     def __post_init__(self) -> None:
         require_positive("period", self.period)
         require_positive("torque_period", self.torque_period)
+        models = self.params.response.channels
+        object.__setattr__(self, "_table", _response_table(models, self.kernels))
+        object.__setattr__(self, "_orders", tuple(0 if m is None else m.order for m in models))
 
     @property
     def active(self) -> bool:
@@ -243,15 +298,14 @@ class Compensator:
         response = self.params.response
         control = offset is None
         t_meas = t - response.state_delay
-        mem = self._advanced(memory, t_meas)
         t_law = t + (self.law_offset() if offset is None else offset)
         t_hold = t + 0.5 * self.period if control and response.body_rates else t_law
         t_torque = None
         if control and not locked and torque_hold is not None and t + self.torque_offset(torque_hold) != t_law:
             t_torque = t + self.torque_offset(torque_hold)
         marks = [t_law, t_hold] if t_torque is None else [t_law, t_hold, t_torque]
-        states = _predict(self.params, mem, state, t_meas, marks, vehicle, locked, dist_est)
-        effect = self._effect_modes(mem, t) if control else ()
+        mem, states, effect = _predict(self, memory, state, t_meas, marks, vehicle, locked, dist_est,
+                                       t if control else None)
         return Prediction(t, t_law, states[0][0], mem, states[0][0].attitude, states[1][0].attitude, effect,
                           t_torque, None if t_torque is None else states[2][0])
 
@@ -265,7 +319,7 @@ class Compensator:
         response, T = p.response, self.period
         thrust = law.thrust
         if response.thrust is not None:
-            z = prediction.effect_modes[_THRUST]
+            z = prediction.effect_modes[THRUST]
             assert z is not None
             thrust = response.thrust.held_input_for(z, thrust, T)
         thrust = min(max(thrust, p.thrust_min), p.thrust_max)
@@ -298,34 +352,6 @@ class Compensator:
         return CompensationMemory(mem.anchor, mem.modes, _pruned(response, mem.history + (entry,), mem.anchor))
 
     # -- helpers --------------------------------------------------------------------------------
-    def _advanced(self, memory: CompensationMemory, t_meas: float) -> CompensationMemory:
-        """The memory with its response states moved to ``t_meas`` (never back)."""
-        if t_meas <= memory.anchor:
-            return memory
-        response = self.params.response
-        modes: list[Modes | None] = []
-        for i, model in enumerate(response.channels):
-            z = memory.modes[i]
-            if model is None or z is None:
-                modes.append(None)
-                continue
-            _, z = _walk(model, z, memory.anchor, memory.history, i, [t_meas])
-            modes.append(z)
-        return replace(memory, anchor=t_meas, modes=tuple(modes),
-                       history=_pruned(response, memory.history, t_meas))
-
-    def _effect_modes(self, memory: CompensationMemory, t: float) -> tuple[Modes | None, ...]:
-        """Each channel's state when a command sent at ``t`` starts to act on it."""
-        out: list[Modes | None] = []
-        for i, model in enumerate(self.params.response.channels):
-            z = memory.modes[i]
-            if model is None or z is None:
-                out.append(None)
-                continue
-            _, z = _walk(model, z, memory.anchor, memory.history, i, [max(t + model.dead_time, memory.anchor)])
-            out.append(z)
-        return tuple(out)
-
     def _led_rate(self, prediction: Prediction, rate: Vec3, torque: Vec3) -> Vec3:
         """The world rate whose body-axis form, held over the control period, brings the roll and
         pitch rate responses (plus the joint torque's reaction) to the law's rate at the end. The
@@ -341,14 +367,14 @@ class Compensator:
             model = channels[axis]
             target = desired[axis]
             if axis < 2:
-                reaction = channels[_ROLL_TQ + axis]
-                zr = modes[_ROLL_TQ + axis]
+                reaction = channels[ROLL_TORQUE + axis]
+                zr = modes[ROLL_TORQUE + axis]
                 if reaction is not None and zr is not None:
                     dead = model.dead_time if model is not None else 0.0
                     ahead = reaction.advance(zr, body_torque[axis], max(0.0, dead + T - reaction.dead_time))
                     target -= reaction.output(ahead)
             z = modes[axis]
-            if model is None or z is None or axis == _YAW:
+            if model is None or z is None or axis == YAW:
                 body.append(target)
             else:
                 body.append(model.held_input_for(z, target, T))
@@ -360,79 +386,27 @@ def _pruned(response: VehicleResponse, history: tuple[AppliedCommand, ...],
             anchor: float) -> tuple[AppliedCommand, ...]:
     """The commands still needed: from the one in effect at ``anchor`` minus the longest dead time."""
     dead = max((m.dead_time for m in response.channels if m is not None), default=0.0)
-    return history[_last_at_or_before(history, anchor - dead):]
+    return history[last_acting([e.row for e in history], 0.0, anchor - dead):]
 
 
-def _walk(model: LinearResponse, z: Modes, t0: float, history: Sequence[AppliedCommand], channel: int,
-          queries: Sequence[float]) -> tuple[list[float], Modes]:
-    """The response's outputs at the increasing ``queries`` (>= t0) from its state ``z`` at ``t0``,
-    driven by the history (each command acts from ``t + dead time``; before the first, the first
-    held), and its state at the last query."""
-    dead = model.dead_time
-    times = [e.t + dead for e in history]
-    k = max(bisect.bisect_right(times, t0) - 1, 0)
-    u = history[k].channel_input(channel) if history else 0.0
-    cur = t0
-    out = []
-    for q in queries:
-        while k + 1 < len(times) and times[k + 1] <= q:
-            z = model.advance(z, u, times[k + 1] - cur)
-            cur = times[k + 1]
-            k += 1
-            u = history[k].channel_input(channel)
-        z = model.advance(z, u, q - cur)
-        cur = q
-        out.append(model.output(z))
-    return out, z
+def _response_table(models: Sequence[LinearResponse | None], kernels: PredictorKernels) -> ResponseTable:
+    """The channels' responses as the kernels' buffers (poles and residues padded with zeros to the
+    largest order; dead time 0 for a channel without a model)."""
+    width = max((m.order for m in models if m is not None), default=1)
+
+    def padded(values: tuple[complex, ...]) -> list[complex]:
+        return [*values, *([0j] * (width - len(values)))]
+
+    return ResponseTable(kernels.complexes([padded(() if m is None else m.poles) for m in models], width),
+                         kernels.complexes([padded(() if m is None else m.residues) for m in models], width),
+                         kernels.floats([0.0 if m is None else m.dead_time for m in models]))
 
 
-def _in_effect(history: Sequence[AppliedCommand], t: float) -> AppliedCommand:
-    """The command in effect just after ``t`` (the first one before the history starts)."""
-    return history[_last_at_or_before(history, t)]
-
-
-def _last_at_or_before(history: Sequence[AppliedCommand], t: float) -> int:
-    """The index of the last command applied at or before ``t`` (0 when none was)."""
-    k = 0
-    for i, e in enumerate(history):
-        if e.t <= t:
-            k = i
-        else:
-            break
-    return k
-
-
-def _mean_torque(history: Sequence[AppliedCommand], a: float, b: float) -> Vec3:
-    """The time average of the applied joint torque over [a, b] [N m, world]."""
-    if not history:
-        return ZERO
-    sx = sy = sz = 0.0
-    k = 0
-    for i, e in enumerate(history):
-        if e.t <= a:
-            k = i
-    cur = a
-    while cur < b:
-        nxt = history[k + 1].t if k + 1 < len(history) else math.inf
-        end = min(nxt, b)
-        w = end - cur
-        tq = history[k].link_torque
-        sx, sy, sz = sx + w * tq[0], sy + w * tq[1], sz + w * tq[2]
-        cur = end
-        if nxt <= b:
-            k += 1
-    h = b - a
-    return (sx / h, sy / h, sz / h) if h > 0.0 else history[k].link_torque
+_NO_COMMAND = (-math.inf,) + (0.0,) * (ROW_SIZE - 1)
+"""The kernels' history row standing for an empty history (every input 0, as before a first command)."""
 
 
 # -- the predictor --------------------------------------------------------------------------------
-Field = Callable[[list[float], float, Vec3, Vec3], list[float]]
-"""``s' = f(s, thrust, rate, torque)``: the plant model's vector field with its inputs."""
-
-Stages = tuple[float, float, float]
-"""A value at an integration step's start, middle and end."""
-
-
 def _step_times(history: Sequence[AppliedCommand], t0: float, marks: Sequence[float], max_step: float) -> list[float]:
     """The integration grid from ``t0`` to the last mark: every control tick in between (where an
     unmodelled thrust or rate jumps), every mark, steps no longer than ``max_step``."""
@@ -448,86 +422,65 @@ def _step_times(history: Sequence[AppliedCommand], t0: float, marks: Sequence[fl
     return out
 
 
-def _predict(params: CompensationParams, memory: CompensationMemory, state: VehicleState, t0: float,
-             marks: Sequence[float], vehicle: VehicleParams, locked: bool, dist_est: DistEst
-             ) -> list[tuple[VehicleState, Vec3]]:
-    """The plant model integrated from ``state`` at ``t0`` (RK4) through ``marks``; per mark, the
-    predicted state and world rate there."""
-    response = params.response
-    history = memory.history
-    grid = _step_times(history, t0, marks, params.max_step)
-    thrusts, rates = _inputs(response, memory, grid)
-    body = response.body_rates
-    f = _field(vehicle, locked, dist_est, body)
-    s = _pack(vehicle, state, locked)
+def _predict(stage: Compensator, memory: CompensationMemory, state: VehicleState, t_meas: float,
+             marks: Sequence[float], vehicle: VehicleParams, locked: bool, dist_est: DistEst, t_effect: float | None
+             ) -> tuple[CompensationMemory, list[tuple[VehicleState, Vec3]], tuple[Modes | None, ...]]:
+    """The prediction at a tick (compensation.md §3; ``controller/predictor.py``'s
+    :func:`~aeromanip.controller.predictor.predicted`): the memory with its response states moved
+    to ``t_meas`` (never back); the plant model integrated from ``state`` at ``t_meas`` (RK4)
+    through ``marks``, per mark the predicted state and world rate there; and, with a control
+    tick's ``t_effect``, each channel's state when a command sent then starts to act on it."""
+    k = stage.kernels
+    table: ResponseTable = stage.__dict__["_table"]
+    width = len(table.poles[0])
+    moved = t_meas > memory.anchor
+    history = _pruned(stage.params.response, memory.history, t_meas) if moved else memory.history
+    grid = _step_times(history, t_meas, marks, stage.params.max_step)
+    orders = [0 if z is None else o for o, z in zip(stage.__dict__["_orders"], memory.modes, strict=True)]
+    padded = [[0j] * width if z is None else [*z, *([0j] * (width - len(z)))] for z in memory.modes]
+    modes, effect = k.complexes(padded, width), k.zeros(len(CHANNELS), width, True)
+    n = 2 * len(grid) - 1
+    out = k.zeros(len(grid), OUT_SIZE, False)
+    body = stage.params.response.body_rates
+    rows = k.floats([e.row for e in memory.history] or [_NO_COMMAND], ROW_SIZE)
+    k.predict(table, k.ints(orders), rows, len(memory.history) - len(history), memory.anchor, t_meas,
+              math.nan if t_effect is None else t_effect, k.floats(grid), k.floats(_pack(vehicle, state, locked)),
+              _model_constants(vehicle, locked, dist_est, body), modes, effect, k.zeros(len(CHANNELS), width, True),
+              k.zeros(len(CHANNELS), n, False), k.zeros(len(CHANNELS), n, False), out)
+    states = k.listed(out)
     found: dict[float, tuple[VehicleState, Vec3]] = {}
     for m in marks:
-        if m <= t0:
-            found[m] = (state, matvec(state.attitude, rates[0][0]) if body else rates[0][0])
-    for i, (a, b) in enumerate(zip(grid, grid[1:], strict=False)):
-        s = _rk4(f, s, b - a, thrusts[i], rates[i], _mean_torque(history, a, b))
+        if m <= t_meas:
+            start = (states[0][MODEL_SIZE], states[0][MODEL_SIZE + 1], states[0][MODEL_SIZE + 2])
+            found[m] = (state, matvec(state.attitude, start) if body else start)
+    for i in range(1, len(grid)):
         for m in marks:
-            if m == b:
-                found[m] = _unpack(vehicle, s, locked, rates[i][2], body)
-    return [found[m] for m in marks]
+            if m == grid[i]:
+                s = states[i]
+                found[m] = _unpack(vehicle, s, locked, (s[MODEL_SIZE], s[MODEL_SIZE + 1], s[MODEL_SIZE + 2]), body)
+    mem = memory
+    if moved:
+        mem = replace(memory, anchor=t_meas, modes=_modes_of(k.listed(modes), orders), history=history)
+    return mem, [found[m] for m in marks], () if t_effect is None else _modes_of(k.listed(effect), orders)
 
 
-def _inputs(response: VehicleResponse, memory: CompensationMemory, grid: Sequence[float]
-            ) -> tuple[list[Stages], list[tuple[Vec3, Vec3, Vec3]]]:
-    """Per integration step, the thrust [N] and the rates the plant feels at its start, middle and
-    end: the responses' outputs, or, unmodelled, the command in effect over the step. The rates
-    are body rates when the response is on body axes, else world rates."""
-    history = memory.history
-    channels = response.channels
-    queries = [grid[0]]
-    for a, b in zip(grid, grid[1:], strict=False):
-        queries.extend((0.5 * (a + b), b))
-    outs: list[list[float] | None] = []
-    for c, model in enumerate(channels):
-        z = memory.modes[c]
-        if model is None or z is None:
-            outs.append(None)
-        else:
-            outs.append(_walk(model, z, memory.anchor, history, c, [max(q, memory.anchor) for q in queries])[0])
-    body = response.body_rates
-    thrusts: list[Stages] = []
-    rates: list[tuple[Vec3, Vec3, Vec3]] = []
-    for i, a in enumerate(grid[:-1]):
-        e = _in_effect(history, a)
-        ks = (2 * i, 2 * i + 1, 2 * i + 2)
-        to = outs[_THRUST]
-        thrusts.append((to[ks[0]], to[ks[1]], to[ks[2]]) if to is not None else (e.thrust, e.thrust, e.thrust))
-        if not body:
-            rates.append((e.quad_rate, e.quad_rate, e.quad_rate))
-            continue
-        stage: list[Vec3] = []
-        for k in ks:
-            w = list(e.body_rate)
-            for axis in range(3):
-                o = outs[axis]
-                if o is not None:
-                    w[axis] = o[k]
-            for axis in range(2):
-                o = outs[_ROLL_TQ + axis]
-                if o is not None:
-                    w[axis] += o[k]
-            stage.append((w[0], w[1], w[2]))
-        rates.append((stage[0], stage[1], stage[2]))
-    return thrusts, rates
+def _modes_of(buffer: list[list[complex]], orders: Sequence[int]) -> tuple[Modes | None, ...]:
+    """Each channel's modal state of a buffer (None without a model)."""
+    return tuple(tuple(buffer[c][:o]) if o else None for c, o in enumerate(orders))
 
 
 def _pack(vehicle: VehicleParams, state: VehicleState, locked: bool) -> list[float]:
-    """The integrated state: p_cm, v_cm, R (row-major) and, with a free link, n and w."""
+    """The integrated state (:data:`~aeromanip.controller.predictor.MODEL_SIZE` floats): p_cm,
+    v_cm, R (row-major) and n and w (zeros with a locked link)."""
     z = PlantCoords(state.load_pos, state.load_vel, state.quad_pos, state.quad_vel, state.thrust_dir)
     x = plant_to_decoupled(vehicle, ZERO, ZERO, z)
     a = state.attitude
-    s = [*x.cm_pos_err, *x.cm_vel_err, *a[0], *a[1], *a[2]]
-    if not locked:
-        s.extend((*x.link_dir, *x.link_rate))
-    return s
+    link = (0.0,) * 6 if locked else (*x.link_dir, *x.link_rate)
+    return [*x.cm_pos_err, *x.cm_vel_err, *a[0], *a[1], *a[2], *link]
 
 
-def _unpack(vehicle: VehicleParams, s: list[float], locked: bool, rate: Vec3, body: bool) -> tuple[VehicleState, Vec3]:
+def _unpack(vehicle: VehicleParams, s: Sequence[float], locked: bool, rate: Vec3, body: bool
+            ) -> tuple[VehicleState, Vec3]:
     """The state of the integrated ``s`` (locked: the link along r, turning with the rate), and
     the world rate."""
     att: Mat3 = ((s[6], s[7], s[8]), (s[9], s[10], s[11]), (s[12], s[13], s[14]))
@@ -543,15 +496,12 @@ def _unpack(vehicle: VehicleParams, s: list[float], locked: bool, rate: Vec3, bo
     return VehicleState(z.quad_pos, z.quad_vel, z.load_pos, z.load_vel, att), world
 
 
-def _field(vehicle: VehicleParams, locked: bool, dist_est: DistEst, body: bool) -> Field:
-    """The controller's plant model in absolute coordinates: the field (13) of
-    :func:`controller.transforms.decoupled_vector_field` with ``p*_cm = 0`` and the actual thrust
-    ``U`` (u = U/(M+m), alpha from (12) with the joint torque), plus ``R' = S(varpi) R``; written
-    out (the hot path). With ``body`` the rate is the body rate (``varpi = R rate``)."""
-    big, small, L, g = vehicle.quad_mass, vehicle.load_mass, vehicle.link_length, vehicle.gravity
+def _model_constants(vehicle: VehicleParams, locked: bool, dist_est: DistEst, body: bool) -> ModelConstants:
+    """The constants of the predictor's field (``controller/predictor.py``'s
+    :func:`~aeromanip.controller.predictor.model_field`): the masses and link the law believes and
+    its disturbance estimate, b_hat [N] or d_hat [N, world]."""
+    big, small, L = vehicle.quad_mass, vehicle.load_mass, vehicle.link_length
     tot = big + small
-    inv_tot = 1.0 / tot
-    c_link = 1.0 / (L * big)
     k_tau = tot / (big * small * L * L) if small > 0.0 else 0.0
     if isinstance(dist_est, tuple):
         b = 0.0
@@ -559,49 +509,11 @@ def _field(vehicle: VehicleParams, locked: bool, dist_est: DistEst, body: bool) 
     else:
         b = float(dist_est)
         fx = fy = fz = 0.0
-
-    def f(s: list[float], thrust: float, rate: Vec3, torque: Vec3) -> list[float]:
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = s[6:15]
-        if body:
-            bx, by, bz = rate
-            wx, wy, wz = (r00 * bx + r01 * by + r02 * bz, r10 * bx + r11 * by + r12 * bz,
-                          r20 * bx + r21 * by + r22 * bz)
-        else:
-            wx, wy, wz = rate
-        a = (thrust + b) * inv_tot
-        out = [s[3], s[4], s[5], a * r02 + fx * inv_tot, a * r12 + fy * inv_tot, a * r22 + fz * inv_tot - g,
-               wy * r20 - wz * r10, wy * r21 - wz * r11, wy * r22 - wz * r12,
-               wz * r00 - wx * r20, wz * r01 - wx * r21, wz * r02 - wx * r22,
-               wx * r10 - wy * r00, wx * r11 - wy * r01, wx * r12 - wy * r02]
-        if locked:
-            return out
-        nx, ny, nz, vx, vy, vz = s[15:21]
-        q = (thrust + b) * c_link
-        tx, ty, tz = torque
-        tn = tx * nx + ty * ny + tz * nz
-        out += [vy * nz - vz * ny, vz * nx - vx * nz, vx * ny - vy * nx,
-                q * (ny * r22 - nz * r12) + c_link * (ny * fz - nz * fy) + k_tau * (tx - tn * nx),
-                q * (nz * r02 - nx * r22) + c_link * (nz * fx - nx * fz) + k_tau * (ty - tn * ny),
-                q * (nx * r12 - ny * r02) + c_link * (nx * fy - ny * fx) + k_tau * (tz - tn * nz)]
-        return out
-
-    return f
-
-
-def _rk4(f: Field, s: list[float], h: float, thrust: Stages, rate: tuple[Vec3, Vec3, Vec3],
-         torque: Vec3) -> list[float]:
-    """One classical Runge-Kutta step of ``f`` with the inputs at the step's start, middle and
-    end, the joint torque held (its mean over the step)."""
-    h2 = 0.5 * h
-    k1 = f(s, thrust[0], rate[0], torque)
-    k2 = f([a + h2 * d for a, d in zip(s, k1, strict=True)], thrust[1], rate[1], torque)
-    k3 = f([a + h2 * d for a, d in zip(s, k2, strict=True)], thrust[1], rate[1], torque)
-    k4 = f([a + h * d for a, d in zip(s, k3, strict=True)], thrust[2], rate[2], torque)
-    h6 = h / 6.0
-    return [a + h6 * (p + 2.0 * (q + r) + w) for a, p, q, r, w in zip(s, k1, k2, k3, k4, strict=True)]
+    return ModelConstants(body, locked, b, float(fx), float(fy), float(fz), 1.0 / tot, 1.0 / (L * big), k_tau,
+                          vehicle.gravity)
 
 
 __all__ = [
-    "CHANNELS", "AppliedCommand", "CompensationMemory", "CompensationParams", "Compensator", "Prediction",
-    "VehicleResponse",
+    "CHANNELS", "PLAIN_PREDICTOR", "AppliedCommand", "CompensationMemory", "CompensationParams", "Compensator",
+    "Prediction", "PredictorKernels", "VehicleResponse",
 ]
