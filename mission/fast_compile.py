@@ -28,7 +28,20 @@ from collections.abc import Callable, Iterable
 from functools import cache
 from typing import Any, NamedTuple
 
-from aeromanip.controller import bounded_di, cm_law, decoupled, estimator, heading, link_law, rk4, transforms, vec3
+import numpy as np
+from aeromanip.controller import (
+    bounded_di,
+    cm_law,
+    decoupled,
+    estimator,
+    heading,
+    link_law,
+    predictor,
+    rk4,
+    transforms,
+    vec3,
+)
+from aeromanip.controller.compensation import PLAIN_PREDICTOR, CompensationParams, PredictorKernels
 from aeromanip.controller.decoupled import LawKernels
 from aeromanip.mission import phase_reference, trajectory
 from aeromanip.mission.phase_reference import PhaseSampler
@@ -128,20 +141,80 @@ REFERENCE_FUNCTIONS = (
 )
 """A mission phase's reference at a time warp's state (the warp itself stays in Python)."""
 
+PREDICTOR_FUNCTIONS = (
+    predictor.advance_modes, predictor.modes_output, predictor.last_acting, predictor.walk_to, predictor.walk_channel,
+    predictor.walk_responses, predictor.walk_states, predictor.copy_modes, predictor.model_field, predictor.model_step,
+    predictor.mean_torque, predictor.felt_thrust, predictor.felt_rate, predictor.step_queries, predictor.write_row,
+    predictor.predicted_states, predictor.predicted,
+)
+"""The compensation stage's inner loops (controller/compensation.md §2, §3): the responses' walk
+over the applied commands and the plant model's RK4 over the grid (the RK4 stages are the plant's)."""
+
+
+def float_buffer(values: Any, width: int | None = None) -> np.ndarray:
+    """The compiled predictor's buffer of floats: a list, or a list of rows of ``width``."""
+    out = np.array(values, dtype=np.float64)
+    return out if width is None else out.reshape(len(values), width)
+
+
+def int_buffer(values: Any) -> np.ndarray:
+    return np.array(values, dtype=np.int64)
+
+
+def complex_buffer(values: Any, width: int) -> np.ndarray:
+    """The compiled predictor's buffer of complex numbers: a list of rows of ``width``."""
+    return np.array(values, dtype=np.complex128).reshape(len(values), width)
+
+
+def zero_buffer(rows: int, width: int, complex_: bool) -> np.ndarray:
+    """The compiled predictor's buffer of ``rows`` rows of ``width`` zeros (complex with ``complex_``)."""
+    return np.zeros((rows, width), dtype=np.complex128 if complex_ else np.float64)
+
+
+def listed(buffer: np.ndarray) -> Any:
+    """The nested lists of Python numbers of a buffer."""
+    return buffer.tolist()
+
 
 class FastPath(NamedTuple):
-    """The compiled kernels: the simulator's ``step_kernel``, the controller's ``kernels`` and the
-    mission executor's ``phase_sampler``."""
+    """The compiled kernels: the simulator's ``step_kernel``, the controller's ``kernels``, the
+    mission executor's ``phase_sampler`` and the compensation stage's ``kernels`` (see
+    :func:`warmed_predictor`)."""
 
     held_steps: HeldStepper
     law: LawKernels
     phase_sample: PhaseSampler
+    predictor: PredictorKernels
 
 
 @cache
 def fast_path() -> FastPath:
     """The compiled kernels (compiled once per process, loaded from the disk cache when there)."""
-    compiled = compile_functions(PLANT_FUNCTIONS + LAW_FUNCTIONS + REFERENCE_FUNCTIONS)
+    compiled = compile_functions(PLANT_FUNCTIONS + LAW_FUNCTIONS + REFERENCE_FUNCTIONS + PREDICTOR_FUNCTIONS)
     return FastPath(compiled["held_steps"],
                     LawKernels(compiled["evaluate_thrust"], compiled["evaluate_force3"], compiled["law_link_torque"]),
-                    compiled["phase_sample"])
+                    compiled["phase_sample"],
+                    PredictorKernels(compiled["predicted"], float_buffer, int_buffer, complex_buffer, zero_buffer,
+                                     listed))
+
+
+@cache
+def warmed_predictor() -> PredictorKernels:
+    """The compensation stage's compiled kernels, each called once (compiled, or loaded from the
+    disk cache, here rather than at a control loop's first tick)."""
+    k = fast_path().predictor
+    table = predictor.ResponseTable(complex_buffer([[-1.0 + 0j]], 1), complex_buffer([[1.0 + 0j]], 1),
+                                    float_buffer([0.0]))
+    state = [0.0] * 6 + [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0] + [0.0, 0.0, -1.0, 0.0, 0.0, 0.0]
+    k.predict(table, int_buffer([1]), float_buffer([[0.0] * predictor.ROW_SIZE], predictor.ROW_SIZE), 0, 0.0,
+              0.001, 0.0, float_buffer([0.0, 0.001]), float_buffer(state),
+              predictor.ModelConstants(True, False, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 9.81), complex_buffer([[0j]], 1),
+              zero_buffer(1, 1, True), zero_buffer(1, 1, True), zero_buffer(1, 3, False), zero_buffer(1, 3, False),
+              zero_buffer(2, predictor.OUT_SIZE, False))
+    return k
+
+
+def predictor_kernels(fast: bool, params: CompensationParams) -> PredictorKernels:
+    """The compensation stage's kernels for a loop: compiled and warmed (:func:`warmed_predictor`)
+    with ``fast`` when the stage does something, else the plain ones (the same results)."""
+    return warmed_predictor() if fast and params.active else PLAIN_PREDICTOR

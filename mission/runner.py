@@ -12,7 +12,7 @@ from aeromanip.controller.decoupled import PLAIN_LAW, DecoupledController, dist_
 from aeromanip.controller.velocity_bias import VelocityBiasObserver
 from aeromanip.mission.events import EventSink, MissionEvent
 from aeromanip.mission.executor import MissionExecutor, MissionProgress
-from aeromanip.mission.fast_compile import fast_path
+from aeromanip.mission.fast_compile import fast_path, predictor_kernels
 from aeromanip.mission.loop import LoopHooks, LoopRun, LoopTiming, TickRecorder, run_loop
 from aeromanip.mission.mission_model import Mission
 from aeromanip.mission.sim_setup import mission_simulator
@@ -73,7 +73,8 @@ def run_mission(
     ``lift_check``: confirm each grasp by lifting (default: as ``profile.grasp_confirmation`` and
     the vehicle say, :func:`confirms_by_lifting`); ``compensation``: the compensation stage
     (default: the mission's, :func:`mission_compensation`); ``fast``: the compiled fast path for
-    the law and (for the default simulator) its held steps, with the same results."""
+    the law, the compensation stage's predictor and (for the default simulator) its held steps,
+    with the same results."""
     if vehicle is None:
         vehicle = mission_simulator(mission, seed, fast=fast)
     if lift_check is None:
@@ -93,7 +94,8 @@ def run_mission(
     params = compensation if compensation is not None else mission_compensation(mission)
     run = run_loop(executor, vehicle, timing, recorder=recorder, hooks=hooks,
                    velocity_bias=VelocityBiasObserver(mission.control.velocity_bias_bandwidth),
-                   compensator=Compensator(params, timing.period, timing.period / timing.sub_ticks))
+                   compensator=Compensator(params, timing.period, timing.period / timing.sub_ticks,
+                                           predictor_kernels(fast, params)))
     summary = summarize(mission, executor.progress, run, backend,
                         seed if seed is not None else mission.simulator.seed)
     return MissionResult(summary, executor.progress, tuple(seen))

@@ -21,7 +21,7 @@ from aeromanip.controller.references import Reference
 from aeromanip.controller.types import Command, DistEst, RefSample, VehicleState
 from aeromanip.controller.vec3 import Vec3, axpy, dot, norm, sub
 from aeromanip.mission.events import EventSink, MassSwitched, MissionEvent, no_events
-from aeromanip.mission.fast_compile import fast_path
+from aeromanip.mission.fast_compile import fast_path, predictor_kernels
 from aeromanip.mission.loop import LoopTiming, TickRecorder, run_loop
 from aeromanip.mission.metrics import settling_time
 from aeromanip.mission.scenario import Scenario
@@ -146,8 +146,9 @@ class ScenarioScript:
 def run_scenario(sc: Scenario, recorder: TickRecorder | None = None, events: EventSink = no_events,
                  fast: bool = False) -> ScenarioResult:
     """Simulate ``sc`` and return its spec-§13 summary and a trace; ``recorder`` gets every tick,
-    ``events`` the load-mass switches; ``fast``: the compiled fast path for the law and the held
-    steps of a sampled loop (the same results; the continuous loop stays plain)."""
+    ``events`` the load-mass switches; ``fast``: the compiled fast path for the law, the
+    compensation stage's predictor and the held steps of a sampled loop (the same results; the
+    continuous loop stays plain)."""
     sampled = sc.control_rate is not None
     sim = scenario_simulator(sc, fast=fast and sampled)
     trace = Trace(sc.vehicle.link_length, sim.true_state)
@@ -155,8 +156,8 @@ def run_scenario(sc: Scenario, recorder: TickRecorder | None = None, events: Eve
         _run_continuous(sc, sim, TickTee(trace, recorder), events)
     else:
         timing = LoopTiming(sc.control_rate, sc.torque_rate)
-        stage = None if sc.compensation is None else Compensator(sc.compensation, timing.period,
-                                                                 timing.period / timing.sub_ticks)
+        stage = None if sc.compensation is None else Compensator(
+            sc.compensation, timing.period, timing.period / timing.sub_ticks, predictor_kernels(fast, sc.compensation))
         run_loop(ScenarioScript(sc, events, fast), sim, timing, estimator=sc.estimator,
                  recorder=TickTee(trace, recorder), record_final=True, compensator=stage)
     return ScenarioResult(summarize(trace, sc.disturbance, sim), trace)

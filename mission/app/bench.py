@@ -18,9 +18,10 @@ from pathlib import Path
 from typing import Any
 
 from aeromanip.controller.compensation import CompensationParams, Compensator
-from aeromanip.controller.decoupled import DecoupledController
+from aeromanip.controller.decoupled import PLAIN_LAW, DecoupledController
 from aeromanip.controller.types import DistEst
 from aeromanip.logs.anatomy import anatomy
+from aeromanip.mission.fast_compile import fast_path, predictor_kernels
 from aeromanip.mission.loop import LoopTiming, compensated_tick
 from aeromanip.mission.mission_file import example_path, load_example
 from aeromanip.mission.run_log import RunLog
@@ -50,18 +51,20 @@ def sampled_fig2(duration: float = 90.0) -> Scenario:
     return replace(sc, control_rate=200.0, physics_step=0.001, torque_rate=None, duration=duration)
 
 
-def compensated_call_times(repeats: int = 5, number: int = 500) -> tuple[float, float]:
+def compensated_call_times(repeats: int = 5, number: int = 500, fast: bool = False) -> tuple[float, float]:
     """Median wall time [s] of one control-tick call through the compensation stage (predict over
     the delay and the hold, the law, the joint torque at its own instant, the lead, remember) and
     of one torque sub-tick's (predict, the law), on Fig. 2 at 200 Hz with the torque at 1 kHz,
-    flown 1.3 s on the iris preset with ``--compensate``'s response."""
+    flown 1.3 s on the iris preset with ``--compensate``'s response; ``fast``: the law and the
+    stage's predictor compiled (``mission/fast_compile.py``, warmed before the flight)."""
     sc = replace(load_scenario("fig2"), control_rate=200.0, physics_step=0.001, torque_rate=1000.0,
                  dynamics=load_preset("iris"))
     assert sc.control_rate is not None
     timing = LoopTiming(sc.control_rate, sc.torque_rate)
     sub = timing.period / timing.sub_ticks
-    stage = Compensator(CompensationParams(identified_response(sc.dynamics), predict_hold=True), timing.period, sub)
-    ctrl = DecoupledController(sc.vehicle, sc.gains)
+    params = CompensationParams(identified_response(sc.dynamics), predict_hold=True)
+    stage = Compensator(params, timing.period, sub, predictor_kernels(fast, params))
+    ctrl = DecoupledController(sc.vehicle, sc.gains, kernels=fast_path().law if fast else PLAIN_LAW)
     sim = scenario_simulator(sc)
     memory = None
     est: DistEst = 0.0

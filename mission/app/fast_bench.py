@@ -1,9 +1,10 @@
 """`aeromanip bench`'s figures of the compiled fast path (mission/fast_compile.py) beside the
-plain-Python path: the sampled Fig. 2 run (90 s at 200 Hz, 1 ms physics), one law evaluation and
-one physics step, and a seeds-only sweep of a shipped mission from a cold compile cache: its wall
-time (including the compilation in every worker), runs per minute and vehicle-steps per second
-(one vehicle-step: one physics step of one simulated vehicle). Medians over repeats; the machine
-is shared, so the figures say how they were taken."""
+plain-Python path: the sampled Fig. 2 run (90 s at 200 Hz, 1 ms physics), one law evaluation, one
+control tick and one torque sub-tick through the compensation stage, one physics step, and a
+seeds-only sweep of a shipped mission from a cold compile cache: its wall time (including the
+compilation in every worker), runs per minute and vehicle-steps per second (one vehicle-step: one
+physics step of one simulated vehicle). Medians over repeats; the machine is shared, so the
+figures say how they were taken."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from aeromanip.controller.decoupled import DecoupledController
-from aeromanip.mission.app.bench import median_time, sampled_fig2
+from aeromanip.mission.app.bench import compensated_call_times, median_time, sampled_fig2
 from aeromanip.mission.errors import UserError
 from aeromanip.mission.fast_compile import fast_path
 from aeromanip.mission.mission_file import load_example
@@ -61,6 +62,8 @@ def fast_path_bench(repeats: int = 5) -> dict[str, float]:
     state, ref = sim.state(), sc.reference.sample(1.3)
     law_fast = median_time(lambda: fast_ctrl.evaluate(state, ref, 0.05), max(5, repeats), 2000)
     law_plain = median_time(lambda: plain_ctrl.evaluate(state, ref, 0.05), max(5, repeats), 2000)
+    comp_fast = compensated_call_times(max(5, repeats), fast=True)
+    comp_plain = compensated_call_times(max(5, repeats))
     steps = {}
     for fast in (True, False):
         s = scenario_simulator(sc, fast=fast)
@@ -74,6 +77,12 @@ def fast_path_bench(repeats: int = 5) -> dict[str, float]:
         "fast_controller_call_us_median": law_fast * 1e6,
         "plain_controller_call_us_median": law_plain * 1e6,
         "fast_controller_speedup": law_plain / law_fast,
+        "fast_compensated_call_us_median": comp_fast[0] * 1e6,
+        "plain_compensated_call_us_median": comp_plain[0] * 1e6,
+        "fast_compensated_call_speedup": comp_plain[0] / comp_fast[0],
+        "fast_compensated_torque_subtick_us_median": comp_fast[1] * 1e6,
+        "plain_compensated_torque_subtick_us_median": comp_plain[1] * 1e6,
+        "fast_compensated_torque_subtick_speedup": comp_plain[1] / comp_fast[1],
         "fast_physics_step_us_median": steps[True] * 1e6,
         "plain_physics_step_us_median": steps[False] * 1e6,
         "fast_physics_step_speedup": steps[False] / steps[True],
