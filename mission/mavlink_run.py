@@ -24,9 +24,10 @@ from aeromanip.controller.types import Command, VehicleState
 from aeromanip.controller.vec3 import ZERO
 from aeromanip.mission.errors import UserError
 from aeromanip.mission.events import EventSink, FailsafeFired, Landed, MissionEvent, Notice
+from aeromanip.mission.fast_compile import numba_available
 from aeromanip.mission.loop import LoopHooks, TickRecorder
 from aeromanip.mission.mission_model import Mission
-from aeromanip.mission.runner import confirms_by_lifting, run_mission
+from aeromanip.mission.runner import confirms_by_lifting, mission_compensation, run_mission, warm_fast_path
 from aeromanip.vehicles.mavlink.autopilot import AutopilotName
 from aeromanip.vehicles.mavlink.backend import MavlinkBackend, MavlinkConfig, SafeAction, VehicleError
 from aeromanip.vehicles.mavlink.failsafe import FailsafeLimits, FailsafeMonitor, FailsafeTrip
@@ -189,6 +190,12 @@ def fly_mission(mission: Mission, run: MavlinkRun, events: EventSink,
     if warning:
         notice(warning, "warning")
     stall_s = max(LOOP_STALL_MIN_S, LOOP_STALL_PERIODS / rate)
+    # a compensated tick costs ~1.2 ms in Python, ~0.2 ms compiled (the same bits): compiled, and
+    # warmed here, so that nothing compiles at the first tick after arming
+    fast = mission_compensation(mission).active and numba_available()
+    if fast:
+        notice("compensation on: loading its compiled kernels (the first run after an install compiles them)")
+        warm_fast_path(mission)
     try:
         backend = _connect(run.backend, cfg, stall_s)  # MAVSDK watchdog: host seconds
     except (LinkError, VehicleError) as exc:
@@ -254,7 +261,7 @@ def fly_mission(mission: Mission, run: MavlinkRun, events: EventSink,
             hooks = LoopHooks(stop_check=failsafe_check, airborne=lambda: not backend.in_ground_phase,
                               hover_thrust=backend.measured_hover_n)
             result = run_mission(mission, vehicle, recorder=log, events=on_event, backend=run.backend,
-                                 hooks=hooks, lift_check=lift_check)  # fmt: skip
+                                 hooks=hooks, lift_check=lift_check, fast=fast)  # fmt: skip
         except KeyboardInterrupt:
             notice(backend.failsafe(safe_action), "error")
             raise

@@ -16,6 +16,7 @@ from aeromanip.mission.fast_compile import fast_path, predictor_kernels
 from aeromanip.mission.loop import LoopHooks, LoopRun, LoopTiming, TickRecorder, run_loop
 from aeromanip.mission.mission_model import Mission
 from aeromanip.mission.sim_setup import mission_simulator
+from aeromanip.vehicles.simulator import rest_state
 from aeromanip.vehicles.vehicle import Vehicle
 
 
@@ -50,6 +51,20 @@ class MissionResult:
     @property
     def exit_code(self) -> int:
         return 0 if self.summary["outcome"] == "success" else 1
+
+
+def warm_fast_path(mission: Mission) -> None:
+    """Call once every compiled kernel a flight of ``mission`` on the fast path uses (the law,
+    the reference's phase sampler, the compensation stage's predictor): compiled, or loaded from
+    the disk cache, here rather than at a real-time loop's first tick after arming."""
+    controller = mission_controller(mission, fast=True)
+    executor = MissionExecutor(mission, controller, 0.0, lambda _event: None, phase_sampler=fast_path().phase_sample,
+                               ground_phase=True)  # fmt: skip
+    state = rest_state(mission.world.home, (0.0, 0.0, 1.0), mission.vehicle.link_length)
+    ref = executor.reference.sample(0.0)
+    out = controller.evaluate(state, ref, controller.zero_dist_est())
+    controller.link_torque_at(state, ref, controller.zero_dist_est(), out.internals.thrust_acc)
+    predictor_kernels(True, mission_compensation(mission))
 
 
 def run_mission(

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 from aeromanip.controller import VehicleParams
@@ -24,6 +25,8 @@ from aeromanip.controller.types import Command, VehicleState
 from aeromanip.controller.vec3 import matTvec, normalized
 from aeromanip.mission.fast_compile import fast_path, warmed_predictor
 from aeromanip.mission.loop import LoopTiming, compensated_tick
+from aeromanip.mission.mission_file import load_mission
+from aeromanip.mission.runner import mission_compensation, run_mission, warm_fast_path
 from aeromanip.mission.scenario import load_scenario
 from aeromanip.mission.sim_setup import scenario_simulator
 from aeromanip.vehicles.dynamics import load_preset
@@ -143,3 +146,24 @@ def test_the_warmed_kernel_is_compiled_once() -> None:
     before = len(kernel.signatures)
     _flown(True, 20)
     assert len(kernel.signatures) == before == 1
+
+
+def test_warming_a_mission_leaves_nothing_to_compile_in_its_compensated_flight(tmp_path: Path) -> None:
+    """What a MAVLink flight with compensation warms before connecting (the law, the phase sampler,
+    the predictor; ``warm_fast_path``) has the types of every tick of the mission: the flight adds
+    no signature to any of them."""
+    text = (Path(__file__).parent / "data" / "tiny.yaml").read_text(encoding="utf-8")
+    keys = "  rate_lag: 0.0604\n  thrust_lag: 0.0\n  state_delay: 0.1\n  predict_hold: true\n"
+    path = tmp_path / "compensated.yaml"
+    path.write_text(text.replace("\ncontrol:\n", "\ncontrol:\n" + keys, 1), encoding="utf-8")
+    mission = load_mission(path)
+    assert mission_compensation(mission).active
+    warm_fast_path(mission)
+    fp = fast_path()
+    kernels = {"force3": fp.law.force3, "link_torque": fp.law.link_torque, "phase_sample": fp.phase_sample,
+               "predict": fp.predictor.predict}
+    before = {name: len(k.signatures) for name, k in kernels.items()}
+    assert all(before[name] >= 1 for name in ("force3", "phase_sample", "predict")), before
+    result = run_mission(mission, fast=True)
+    assert result.summary["outcome"] == "success"
+    assert {name: len(k.signatures) for name, k in kernels.items()} == before
