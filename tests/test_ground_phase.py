@@ -133,15 +133,16 @@ def test_an_estimate_that_wanders_on_the_ground_does_not_end_the_phase_before_th
 
 
 @settings(max_examples=20, deadline=None)
-@given(error=st.floats(-0.09, 0.09), noise=st.floats(0.0, 0.0005))
-def test_a_quiet_estimate_keeps_the_tests_at_their_own_figures(error: float, noise: float) -> None:
-    """An estimate that wanders under half a millimetre on the ground (ArduCopter SITL's: 0.1 mm)
-    leaves the onset test at ``onset_m`` and the hover thrust measured within 1.5 %."""
+@given(error=st.floats(-0.09, 0.09), noise=st.floats(0.0, 0.004), freq=st.floats(3.0, 13.0))
+def test_a_quiet_estimate_still_measures_the_hover_thrust(error: float, noise: float, freq: float) -> None:
+    """An estimate that wanders up to 4 mm on the ground, its climb rate with it (ArduCopter
+    SITL's: 0.1 mm; a motion capture over the bridge: 3 mm) is quiet: the hover thrust is
+    measured within 1.5 %."""
     params = GroundPhaseParams(spool_s=2.5)
     true = 0.36
 
     def quiet(t: float) -> tuple[float, float]:
-        return noise * math.sin(7.0 * t), 0.0
+        return noise * math.sin(freq * t), noise * freq * math.cos(freq * t)
 
     phase, _, _ = lift_off(params, true * (1.0 + error), true, estimate_error=quiet)
     assert phase.lifted_off and phase.hover_norm is not None

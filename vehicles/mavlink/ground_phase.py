@@ -28,21 +28,21 @@ in the air. Instead, with ``h`` the hover calibration (normalised):
    velocity and its disturbance estimate at the measured hover thrust.
 
 Before any of these tests the thrust must reach ``floor_frac h`` (the ground floor): below it the
-vehicle counts as standing whatever its estimate says (a calibration up to ``1/floor_frac`` too
-high still lifts off above it). Meanwhile the rest height follows the estimate, and the
-estimate's wander on the ground is measured: the spread of its height and its largest climb rate
-(magnitude). Every test (onset, slow ramp, launch, ``liftoff_rise_m``) then adds ``noise_factor``
-times that wander to its own figure, so that an estimate which moves while the vehicle stands
-does not fire it, and the onset measures the hover thrust only on a quiet estimate (``noise_factor``
-times the spread within ``onset_m``). PX4 SIH's EKF2 is not quiet: on SIH's ground after arming its
-accelerometer reads 0.1-0.2 m/s^2 off g and its height runs off by 0.25-1.3 m, up or down, at up
-to 0.39 m/s over 2-9 s while the truth stays put (ULogs against the truth). There no hover thrust
-is claimed (the calibration stands), the ramp does not slow (the rise it waits for cannot be
-seen: in a slow ramp the launch came 4-5 s after the truth lifted off), no height ends the phase
-(the drift would reach any), and only the launch, at the drift's climb rate plus margin, ends it,
-after the vehicle has really lifted off (a vehicle that never climbs is aborted by the mission's
-lift-off wait and landed). ArduCopter SITL's estimate wanders 0.1 mm and 0 m/s
-on the ground: its tests keep their own figures.
+vehicle counts as standing whatever its estimate says (a calibration up to ``1/floor_frac`` too high
+still lifts off above it). Meanwhile the rest height follows the estimate, and the estimate's wander
+on the ground is measured: the spread of its height and its largest climb rate (magnitude). Every
+test (onset, slow ramp, launch, ``liftoff_rise_m``) then adds ``noise_factor`` times that wander to
+its own figure, so that an estimate which moves while the vehicle stands does not fire it, and the
+onset measures the hover thrust only on a quiet estimate (``noise_factor`` times the spread within
+``rise_sign_m``). PX4 SIH's EKF2 is not quiet: on SIH's ground after arming its accelerometer reads
+0.1-0.2 m/s^2 off g and its height runs off by 0.25-1.3 m, up or down, at up to 0.39 m/s over 2-9 s
+while the truth stays put (ULogs against the truth). There no hover thrust is claimed (the
+calibration stands), the ramp does not slow (the rise it waits for cannot be seen: in a slow ramp
+the launch came 4-5 s after the truth lifted off), no height ends the phase (the drift would reach
+any), and only the launch, at the drift's climb rate plus margin, ends it, after the vehicle has
+really lifted off (a vehicle that never climbs is aborted by the mission's lift-off wait and
+landed). ArduCopter SITL's estimate wanders 0.1 mm and 0 m/s on the ground (its tests keep their own
+figures), a motion capture over the bridge 3 mm (PX4): both quiet.
 
 ArduCopter SITL's ground holds the frame until its internal climb rate exceeds one millimetre per
 physics step (``SIM_Aircraft::update_dynamics``: on the ground the position is clamped while an
@@ -140,7 +140,7 @@ class GroundPhase:
 class RiseTests:
     """The heights [m] and the climb rate [m/s] the rise tests use: the parameters' own figures
     plus ``noise_factor`` times the estimate's wander on the ground; ``quiet``: the wander is
-    small enough (``noise_factor`` times its spread within ``onset_m``) for the onset to measure
+    small enough (``noise_factor`` times its spread within ``rise_sign_m``) for the onset to measure
     the hover thrust, the rise to slow the ramp and ``liftoff_rise_m`` to end the phase (on a
     wandering estimate it is infinite: a height that drifts on could reach any figure)."""
 
@@ -154,7 +154,7 @@ class RiseTests:
 def rise_tests(params: GroundPhaseParams, phase: GroundPhase) -> RiseTests:
     """The rise tests for an estimate that wandered as ``phase`` measured below the floor."""
     spread = params.noise_factor * phase.ground_spread_m
-    quiet = spread <= params.onset_m
+    quiet = spread <= params.rise_sign_m
     return RiseTests(params.onset_m + spread, params.rise_sign_m + spread,
                      params.liftoff_speed_m_s + params.noise_factor * phase.ground_speed_m_s,
                      params.liftoff_rise_m + spread if quiet else math.inf, quiet)
