@@ -68,7 +68,9 @@ DIRECTION_BLEND_TIME = 2.0
 LIFT_CHECK_HEIGHT = 0.08
 LIFT_CHECK_SPEED = 0.04
 LIFT_CHECK_FRACTION = 0.5
-# Position error [m] that ends the lift at once as a miss (the mass switch alone moves it a few cm).
+# Vertical position error [m] that ends the lift at once as a miss (the mass switch alone moves it a
+# few cm; a missed grasp with the mass switched up climbs). Vertical only: a gust near the ground
+# moved a held box 10 cm sideways within 0.2 s over the bridge on PX4, and the check dropped it.
 LIFT_CHECK_MAX_ERROR = 0.1
 # The lift check cannot confirm a grasp whose decision bound (half the object's weight) is within
 # this many standard deviations of the estimate's vertical component over the last
@@ -132,10 +134,11 @@ def phase_overrun(t: float, started: float, duration: float) -> bool:
     return t - started > duration + PHASE_OVERRUN_LIMIT
 
 
-def lift_mismatch(vertical_dist_est: float, before: float, bound: float, err: float) -> bool:
+def lift_mismatch(vertical_dist_est: float, before: float, bound: float, vertical_err: float) -> bool:
     """Whether the lift check sees a missed grasp: the estimate's vertical component moved by
-    more than ``bound`` [N] from ``before``, or the position error exceeds LIFT_CHECK_MAX_ERROR."""
-    return abs(vertical_dist_est - before) > bound or err > LIFT_CHECK_MAX_ERROR
+    more than ``bound`` [N] from ``before``, or the vertical position error [m] exceeds
+    LIFT_CHECK_MAX_ERROR."""
+    return abs(vertical_dist_est - before) > bound or vertical_err > LIFT_CHECK_MAX_ERROR
 
 
 def mission_overdue(t: float, deadline: float) -> bool:
@@ -502,12 +505,12 @@ class MissionExecutor:
                                                     state.quad_pos[1] - ref.quad_pos[0][1]) if liftoff else err)
             if reason is not None:
                 self.abort(reason)
-        action = self._step_phase(t, err, ref)
+        action = self._step_phase(t, err, abs(state.quad_pos[2] - ref.quad_pos[0][2]), ref)
         if mission_overdue(t, self._deadline) and not self._aborting:
             self.abort(f"the mission ran past {self._deadline - self._t0:.0f} s")
         return action
 
-    def _step_phase(self, t: float, err: float, ref: RefSample) -> VehicleAction | None:
+    def _step_phase(self, t: float, err: float, vertical_err: float, ref: RefSample) -> VehicleAction | None:
         if self._waiting is not None:
             return None  # the phase is over; its action is still running on the vehicle
         phase = self.reference.phase
@@ -522,7 +525,7 @@ class MissionExecutor:
         if phase.gated and not self._aborting:
             self._gate(t, err, phase)
         if self._lift_watch is not None and not self._aborting and lift_mismatch(
-                self.vertical_dist_est, self._lift_watch[0], self._lift_watch[1], err):
+                self.vertical_dist_est, self._lift_watch[0], self._lift_watch[1], vertical_err):
             self._lift_failed = True  # a missed grasp with the mass switched climbs: stop at once
             self._pos, self._dir = ref.quad_pos[0], ref.link_dir[0]
             return self._next_phase(t)

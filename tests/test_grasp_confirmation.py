@@ -8,6 +8,7 @@ import dataclasses
 
 import pytest
 from aeromanip.mission.events import EventKind, GraspChecked
+from aeromanip.mission.executor import LIFT_CHECK_MAX_ERROR, lift_mismatch
 from aeromanip.mission.mission_file import load_example
 from aeromanip.mission.mission_model import Mission
 from aeromanip.mission.runner import confirms_by_lifting
@@ -51,3 +52,14 @@ def test_each_mode_places_the_box_in_the_simulator(mode: str) -> None:
         assert "lift_check" in [p["name"] for p in f.summary["phases"]]
     else:
         assert checks == []
+
+
+def test_the_lift_check_reads_a_miss_from_the_vertical_error_not_a_sideways_gust() -> None:
+    """A missed grasp with the mass switched up climbs (a vertical error) or moves the vertical
+    estimate by more than the bound; a gust that pushes the held load sideways does neither
+    (over the bridge on PX4 one moved a held box 10 cm sideways in 0.2 s)."""
+    bound = 0.93
+    assert not lift_mismatch(0.15, 0.12, bound, vertical_err=0.02)
+    assert lift_mismatch(0.15, 0.12, bound, vertical_err=LIFT_CHECK_MAX_ERROR + 0.01)
+    assert lift_mismatch(0.12 + bound + 0.01, 0.12, bound, vertical_err=0.0)
+    assert lift_mismatch(0.12 - bound - 0.01, 0.12, bound, vertical_err=0.0)
