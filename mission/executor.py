@@ -303,6 +303,10 @@ class MissionExecutor:
             outcome = self.progress.objects[i]
             grasp_at = m.grasp_point(obj)
             yield self._move("goto_pick", i, (grasp_at[0], grasp_at[1], cruise), prof.cruise_speed, dirs.cruise)
+            if not self.gripper_reports_state:
+                # a gripper that reports nothing may be closed already (PX4 closes its gripper at
+                # arming): opened here, so that the grasp is a close on the object
+                yield RELEASE
             yield self._hold("hover", i, prof.hover_time, dirs.descend)
             while True:
                 yield self._move("descend_pick", i, grasp_at, prof.descent_speed, dirs.descend, gated=True)

@@ -260,7 +260,8 @@ def test_stalled_telemetry_fires_the_failsafe_and_lands(procs, tmp_path: Path) -
 # and the SITL lift-check tests (-m sitl) cover it; the held case stays in the default run
 @pytest.mark.parametrize("moved", [False, pytest.param(True, marks=pytest.mark.long)])
 def test_without_a_gripper_state_the_grasp_is_confirmed_by_lifting(procs, tmp_path: Path, moved: bool) -> None:
-    """The sim vehicle only acknowledges DO_GRIPPER; the runner lifts slowly after the mass switch.
+    """The sim vehicle only acknowledges DO_GRIPPER; the runner opens the gripper before the pick
+    and lifts slowly after the mass switch.
     With the box 20 cm away from where the mission says, every grasp misses: each is detected,
     switched back and retried, and the mission aborts after the retries instead of flying away."""
     mission = short_mission(tmp_path)
@@ -281,6 +282,9 @@ def test_without_a_gripper_state_the_grasp_is_confirmed_by_lifting(procs, tmp_pa
     else:
         assert code == 0, run.out
         assert len(checks) == 1 and checks[0].endswith("held")
+    # a gripper that reports nothing is opened before the pick (PX4 closes its gripper at arming)
+    gripper = [(kind, d) for _, kind, d in sv.events() if kind in ("gripper", "release")]
+    assert gripper[0] == ("release", "released (empty)") and gripper[1] == ("gripper", "grab"), gripper
     assert any(kind == "disarmed" and "landed" in d for _, kind, d in sv.events())
     assert not any(kind == "crash" for _, kind, _ in sv.events())
 
