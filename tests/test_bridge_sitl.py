@@ -239,9 +239,9 @@ def test_shipped_pick_and_place_through_aeromanip_run(firmware: tuple[str, Path]
     <= 3 cm by the runner's summary and by the truth."""
     if firmware[0] == "px4":
         request.node.add_marker(pytest.mark.xfail(
-            strict=True, reason="PX4 over the bridge: near the pad the mission's ground gusts move PX4's hold by "
-            "3-7 cm, the link tip misses the box's 5 cm capture radius and the lift check (PX4 reports no gripper "
-            "state) rightly reports the grasp missed; no compensation identified for PX4's rate loop yet"))
+            strict=True, reason="PX4 over the bridge: PX4 acknowledges DO_GRIPPER 1.1 s after its output closed; "
+            "the box hangs unannounced, and after the mass switch the vehicle rises 10 cm above the reference: "
+            "the lift check's quick stop calls the held box a miss"))
     autopilot, build = firmware
     bridge_json, run_json = tmp_path / "bridge.json", tmp_path / "run.json"
     bridge = subprocess.Popen(
