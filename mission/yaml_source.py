@@ -327,7 +327,7 @@ class Section:
             got = _kind(value) if not isinstance(value, list) else _short(value)
             raise self.error(key, f"expected {what}, got {got}")
         v = (float(value[0]), float(value[1]), float(value[2]))
-        if unit_vector and abs(math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2) - 1.0) > 1e-6:
+        if unit_vector and abs(math.hypot(*v) - 1.0) > 1e-6:  # hypot: no overflow for huge components
             raise self.error(key, f"expected a unit vector (norm 1), got {list(value)}")
         return v
 

@@ -441,6 +441,8 @@ CASES: list[tuple[str, list[Sub], str, str, str]] = [
      "cruise_altitude", "expected above home"),
     ("link-dir-not-unit", [("    grasp: [0, 0, 1]", "    grasp: [0, 0, 2]")], "profile.link_dir.grasp",
      "    grasp:", "expected a unit vector"),
+    ("link-dir-huge", [("    cruise: [0, 0, 1]", "    cruise: [1.3407807929942597e+154, 0, 1]")],
+     "profile.link_dir.cruise", "    cruise:", "expected a unit vector"),  # squared, it overflowed
     ("link-dir-upside-down", [("    cruise: [0, 0, 1]", "    cruise: [0, 0, -1]")], "profile.link_dir.cruise",
      "    cruise:", "expected z > 0"),
     # names and tasks
