@@ -20,7 +20,7 @@ import math
 import statistics
 from collections import deque
 from collections.abc import Generator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from aeromanip.controller.decoupled import DecoupledController, dist_est_force
 from aeromanip.controller.types import DistEst, RefSample, VehicleState
@@ -201,6 +201,22 @@ def nominal_length(mission: Mission) -> float:
     return (6.0 * len(mission.tasks) + 4.0) * per_leg
 
 
+@dataclass(frozen=True)
+class PendingGrasp:
+    """A grasp the lift check confirms, from its command on: sent at ``sent_s`` [s] with the
+    estimate's vertical component ``before`` [N] and its ``noise`` (std over the window before)
+    then; the object's ``tip_mass`` [kg] for task ``task``; ``switched``: the controller was told
+    it carries the object (``LIFT_CHECK_GRIPPER_WAIT`` after the command, whether or not the
+    gripper's acknowledgement has come: PX4 acknowledges 1.1 s after its output closed)."""
+
+    sent_s: float
+    before: float
+    noise: float
+    tip_mass: float
+    task: int
+    switched: bool = False
+
+
 class MissionExecutor:
     """The mission's state machine, as the loop's director (:class:`aeromanip.mission.loop.Director`):
     call :meth:`update` at every control tick with the state at the tick and carry out the action
@@ -229,6 +245,7 @@ class MissionExecutor:
         self._recent_vertical: deque[float] = deque(maxlen=window)
         self._lift_watch: tuple[float, float] | None = None
         self._lift_failed = False
+        self._pending_grasp: PendingGrasp | None = None
         self.controller = controller
         self._emit = emit
         self.progress = MissionProgress(objects=[ObjectOutcome(t.pick, t.place) for t in mission.tasks])
@@ -313,10 +330,17 @@ class MissionExecutor:
                 yield self._hold("grasp", i, prof.dwell_time, dirs.grasp, gated=True)
                 outcome.grasp_attempts += 1
                 self.emit(self._t, "grasp", i, GraspAttempted(obj.name, outcome.grasp_attempts))
+                if self.lift_check and not self.gripper_reports_state:
+                    self._pending_grasp = PendingGrasp(self._t, self.vertical_dist_est, self._vertical_noise(),
+                                                       m.vehicle.tip_mass(obj.mass), i)  # fmt: skip
                 ok = _succeeded((yield GRASP))
                 self.emit(self._t, "grasp", i, GraspFinished(obj.name, ok, outcome.grasp_attempts))
                 if ok and self.lift_check:
                     ok = yield from self._lift_check(obj, i, grasp_at)
+                elif self._pending_grasp is not None:
+                    if self._pending_grasp.switched:
+                        self._switch_mass(m.vehicle.tip_mass(0.0), "grasp_check", i)
+                    self._pending_grasp = None
                 if ok:
                     break
                 if outcome.grasp_attempts > prof.grasp_retries:
@@ -360,18 +384,26 @@ class MissionExecutor:
         a mismatch switch back and open the gripper (the caller descends and retries)."""
         m = self.mission
         dirs = m.profile.link_dir
-        before = self.vertical_dist_est
-        noise = statistics.pstdev(self._recent_vertical) if len(self._recent_vertical) > 1 else 0.0
+        pending, self._pending_grasp = self._pending_grasp, None
+        if pending is None:
+            before, noise = self.vertical_dist_est, self._vertical_noise()
+        else:  # as they were before the gripper closed
+            before, noise = pending.before, pending.noise
         gains = self.controller.gains
         bound = LIFT_CHECK_FRACTION * min(obj.mass * m.vehicle.gravity, gains.dist_bound + gains.proj_margin)
         # a miss moves the estimate by the object's weight, a hold by the thrust-scale error's share
         # of it (controller/disturbance_force3.md §7); below the estimate's own noise it cannot tell
         confirmable = bound > LIFT_CHECK_NOISE_FACTOR * noise
-        if not self.gripper_reports_state:
-            # only the command was acknowledged: give the gripper its time to close before the
-            # vehicle is told it carries the object (a reported state already says it closed)
-            yield self._hold("grasp_wait", i, LIFT_CHECK_GRIPPER_WAIT, dirs.grasp)
-        self._switch_mass(m.vehicle.tip_mass(obj.mass), "grasp", i)
+        if pending is None or not pending.switched:
+            if not self.gripper_reports_state:
+                # only the command was acknowledged: give the gripper its time to close (from the
+                # command on) before the vehicle is told it carries the object (a reported state
+                # already says it closed)
+                since = 0.0 if pending is None else self._t - pending.sent_s
+                left = LIFT_CHECK_GRIPPER_WAIT - since
+                if left > 0.0:
+                    yield self._hold("grasp_wait", i, left, dirs.grasp)
+            self._switch_mass(m.vehicle.tip_mass(obj.mass), "grasp", i)
         self._lift_watch = (before, bound)
         up = (grasp_at[0], grasp_at[1], grasp_at[2] + LIFT_CHECK_HEIGHT)
         yield self._move("lift_check", i, up, LIFT_CHECK_SPEED, dirs.grasp)
@@ -396,6 +428,10 @@ class MissionExecutor:
         z = m.world.surface_height(x, y) + m.vehicle.link_length * self._dir[2] + LANDING_TIP_CLEARANCE
         yield self._move("abort_land", None, (x, y, min(z, self._pos[2])), m.profile.descent_speed, self._dir)
 
+    def _vertical_noise(self) -> float:
+        """The std [N] of the estimate's vertical component over the last LIFT_CHECK_NOISE_WINDOW."""
+        return statistics.pstdev(self._recent_vertical) if len(self._recent_vertical) > 1 else 0.0
+
     def _switch_mass(self, new_mass: float, why: str, task: int) -> None:
         old = self.controller.vehicle.load_mass
         self.controller = self.controller.with_load_mass(new_mass)
@@ -409,6 +445,7 @@ class MissionExecutor:
             return
         self._aborting = True
         self._waiting = None  # an action still running is no longer waited for
+        self._pending_grasp = None
         self._record_abort(reason)
         self._close_pause(self._t)
         self.reference.warp.set_target(self._t, 0.0)
@@ -488,6 +525,11 @@ class MissionExecutor:
         self._state = state
         self.vertical_dist_est = dist_est_force(dist_est, state.thrust_dir)[2]
         self._recent_vertical.append(self.vertical_dist_est)
+        g = self._pending_grasp
+        if g is not None and not g.switched and self._waiting is not None and t - g.sent_s >= LIFT_CHECK_GRIPPER_WAIT:
+            # the gripper has had its closing time; its acknowledgement may come later
+            self._switch_mass(g.tip_mass, "grasp", g.task)
+            self._pending_grasp = replace(g, switched=True)
         prog = self.progress
         if prog.finished:
             return self._land(t)

@@ -7,12 +7,14 @@ from __future__ import annotations
 import dataclasses
 
 import pytest
-from aeromanip.mission.events import EventKind, GraspChecked
-from aeromanip.mission.executor import LIFT_CHECK_MAX_ERROR, lift_mismatch
+from aeromanip.mission.events import EventKind, GraspChecked, MassSwitched, MissionEvent
+from aeromanip.mission.executor import LIFT_CHECK_GRIPPER_WAIT, LIFT_CHECK_MAX_ERROR, MissionExecutor, lift_mismatch
 from aeromanip.mission.mission_file import load_example
 from aeromanip.mission.mission_model import Mission
-from aeromanip.mission.runner import confirms_by_lifting
+from aeromanip.mission.runner import confirms_by_lifting, mission_controller
 from aeromanip.mission.sim_setup import mission_simulator
+from aeromanip.vehicles.simulator import rest_state
+from aeromanip.vehicles.vehicle import ActionKind, ActionOutcome
 from flights import fly, without_turbulence
 
 
@@ -63,3 +65,44 @@ def test_the_lift_check_reads_a_miss_from_the_vertical_error_not_a_sideways_gust
     assert lift_mismatch(0.15, 0.12, bound, vertical_err=LIFT_CHECK_MAX_ERROR + 0.01)
     assert lift_mismatch(0.12 + bound + 0.01, 0.12, bound, vertical_err=0.0)
     assert lift_mismatch(0.12 - bound - 0.01, 0.12, bound, vertical_err=0.0)
+
+
+def _fly_to_the_first_grasp_ack(ack_s: float, ack_ok: bool) -> tuple[list[tuple[float, float, float]], float]:
+    """The executor of the short mission, lift check on, a gripper that reports no state, the
+    vehicle on its reference: the grasp's acknowledgement comes ``ack_s`` after the command with
+    ``ack_ok``. Returns the mass switches (t, old, new) up to 0.5 s after the acknowledgement and
+    the command's time."""
+    events: list[MissionEvent] = []
+    mission = load_example("sitl-ardupilot")
+    ex = MissionExecutor(mission, mission_controller(mission), 0.0, events.append, lift_check=True,
+                         gripper_reports_state=False)  # fmt: skip
+    dt = 1.0 / mission.control.rate_hz
+    t, sent, pending = 0.0, None, None
+    while t < 200.0 and (sent is None or t < sent + ack_s + 0.5):
+        ref = ex.reference.sample(t)
+        action = ex.update(t, rest_state(ref.quad_pos[0], (0.0, 0.0, 1.0), mission.vehicle.link_length),
+                           (0.0, 0.0, 0.0))  # fmt: skip
+        if action is not None and action.kind is ActionKind.GRASP and sent is None:
+            sent, pending = t, action
+        elif action is not None:
+            ex.action_finished(t, ActionOutcome(action, True))
+        if pending is not None and t >= sent + ack_s:
+            ex.action_finished(t, ActionOutcome(pending, ack_ok))
+            pending = None
+        t += dt
+    assert sent is not None, "no grasp"
+    switches = [(e.t, e.payload.old, e.payload.new) for e in events if isinstance(e.payload, MassSwitched)]
+    return switches, sent
+
+
+def test_a_late_gripper_acknowledgement_does_not_delay_the_mass_switch() -> None:
+    """PX4 acknowledges DO_GRIPPER 1.1 s after its output closed: the controller is told it
+    carries the object LIFT_CHECK_GRIPPER_WAIT after the command, not after the acknowledgement."""
+    switches, sent = _fly_to_the_first_grasp_ack(1.1, True)
+    assert len(switches) == 1 and switches[0][2] > switches[0][1]
+    assert sent + LIFT_CHECK_GRIPPER_WAIT <= switches[0][0] <= sent + LIFT_CHECK_GRIPPER_WAIT + 0.05
+
+
+def test_a_failed_acknowledgement_after_the_switch_switches_back() -> None:
+    switches, sent = _fly_to_the_first_grasp_ack(1.1, False)
+    assert len(switches) == 2 and switches[1][2] == switches[0][1] and switches[1][0] >= sent + 1.1
