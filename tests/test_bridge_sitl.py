@@ -239,9 +239,9 @@ def test_shipped_pick_and_place_through_aeromanip_run(firmware: tuple[str, Path]
     <= 3 cm by the runner's summary and by the truth."""
     if firmware[0] == "px4":
         request.node.add_marker(pytest.mark.xfail(
-            strict=True, reason="PX4 over the bridge: PX4 acknowledges DO_GRIPPER 1.1 s after its output closed; "
-            "the box hangs unannounced, and after the mass switch the vehicle rises 10 cm above the reference: "
-            "the lift check's quick stop calls the held box a miss"))
+            strict=True, reason="PX4 over the bridge: the box is captured, but when the mass switch steps its weight's "
+            "feed-forward in while the box still rests on the pad, PX4 rises 11-13 cm above the reference and the "
+            "lift check's 10 cm quick stop calls the held box a miss"))
     autopilot, build = firmware
     bridge_json, run_json = tmp_path / "bridge.json", tmp_path / "run.json"
     bridge = subprocess.Popen(
