@@ -66,7 +66,8 @@ class PhaseStarted(Payload):
 
 @dataclass(frozen=True)
 class GatePaused(Payload):
-    """A gated phase paused: the position error [m] left the gate's ``tolerance`` [m]."""
+    """A gated phase paused: the position error [m] left the gate's ``tolerance`` [m] (in the release hold:
+    the link tip's distance from where the reference puts it, against the target's placement tolerance)."""
 
     kind: ClassVar[EventKind] = EventKind.GATE_PAUSE
     error: float

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field, replace
 
 from aeromanip.controller.decoupled import DecoupledController, dist_est_force
 from aeromanip.controller.types import DistEst, RefSample, VehicleState
-from aeromanip.controller.vec3 import E3, Vec3, norm, sub
+from aeromanip.controller.vec3 import E3, Vec3, norm, scale, sub
 from aeromanip.mission.events import (
     Aborted,
     EventSink,
@@ -569,7 +569,7 @@ class MissionExecutor:
                 return self._next_phase(t)
             return None
         if phase.gated and not self._aborting:
-            self._gate(t, err, phase)
+            self._gate(t, *self._gate_error(phase, err, ref))
         if self._lift_watch is not None and not self._aborting and lift_mismatch(
                 self.vertical_dist_est, self._lift_watch[0], self._lift_watch[1], vertical_err):
             self._lift_failed = True  # a missed grasp with the mass switched climbs: stop at once
@@ -585,8 +585,23 @@ class MissionExecutor:
             self.abort(f"phase {phase.name} ran {PHASE_OVERRUN_LIMIT:g} s past its nominal duration")
         return None
 
-    def _gate(self, t: float, err: float, phase: Phase) -> None:
-        tol = self.mission.profile.gate_tolerance
+    def _gate_error(self, phase: Phase, err: float, ref: RefSample) -> tuple[float, float, Phase]:
+        """What a gated phase's gate compares (error [m], tolerance [m], the phase): the position
+        error against ``profile.gate_tolerance``, but in the release hold the link tip's horizontal
+        distance from where the reference puts it (on the target once the link has turned to its
+        release direction) against the target's ``placement_tolerance`` (the mission's own test of
+        a placement): the load rests on the target there, held by friction, and the vehicle cannot
+        close a tracking error (over the bridge a box resting 3.7 cm off the reference kept a 3 cm
+        gate shut for 30 s)."""
+        if phase.name == "release" and phase.task is not None and self._state is not None:
+            target = self.mission.target(self.mission.tasks[phase.task].place)
+            length = self.mission.vehicle.link_length
+            want = sub(ref.quad_pos[0], scale(length, ref.link_dir[0]))
+            tip = self._state.load_pos
+            return math.hypot(tip[0] - want[0], tip[1] - want[1]), target.placement_tolerance, phase
+        return err, self.mission.profile.gate_tolerance, phase
+
+    def _gate(self, t: float, err: float, tol: float, phase: Phase) -> None:
         warp = self.reference.warp
         change = gate_transition(self._paused is not None, err, tol)
         if self._paused is None:
