@@ -139,15 +139,22 @@ class Released(Payload):
 class MassSwitched(Payload):
     """The controller's load mass went from ``old`` to ``new`` [kg]: in a mission with its
     ``cause`` (grasp, release, grasp_check) and the new centre-of-mass offset [m]; in a scenario
-    with the ``controller`` load mass [kg] (which may differ from the plant's ``new``)."""
+    with the ``controller`` load mass [kg] (which may differ from the plant's ``new``). A mission's
+    switch back to the gripper's mass also gives the disturbance estimate's vertical component
+    [N] before and after it was handed back its value without the object
+    (``vertical_dist_est``) and the object's mass that the estimate's change implies
+    (``object_mass_est_kg``)."""
 
     kind: ClassVar[EventKind] = EventKind.MASS_SWITCH
-    optional: ClassVar[tuple[str, ...]] = ("cause", "cm_offset_m", "controller")
+    optional: ClassVar[tuple[str, ...]] = ("cause", "cm_offset_m", "controller", "vertical_dist_est",
+                                           "object_mass_est_kg")
     old: float
     new: float
     cause: str | None = None
     cm_offset_m: float | None = None
     controller: float | None = None
+    vertical_dist_est: tuple[float, float] | None = None
+    object_mass_est_kg: float | None = None
 
     def data(self) -> dict[str, Any]:
         # the record's key order: cause, old, new, cm_offset_m (mission); old, new, controller (scenario)
@@ -157,6 +164,10 @@ class MassSwitched(Payload):
             out["cm_offset_m"] = self.cm_offset_m
         if self.controller is not None:
             out["controller"] = self.controller
+        if self.vertical_dist_est is not None:
+            out["vertical_dist_est"] = list(self.vertical_dist_est)
+        if self.object_mass_est_kg is not None:
+            out["object_mass_est_kg"] = self.object_mass_est_kg
         return out
 
 

@@ -85,6 +85,11 @@ LIFTOFF_WAIT = 30.0
 LAUNCH_BRAKE_ACC = 3.0
 # A mission that has not ended after this many seconds beyond its nominal length is aborted.
 MISSION_OVERRUN_LIMIT = 300.0
+# How far below the ground the link tip may be reported before it counts as leaving the geofence
+# [m]: the gripper is meant to touch what lies on the ground, and a tip (or the object it holds)
+# resting on it reads a little below it (the estimate's error, the contact's give: -0.03 m on PX4
+# SIH over the bridge), so a fence floor at the ground is, for the tip, the ground less this.
+TIP_BELOW_GROUND_ALLOWANCE = 0.05
 
 
 # -- the per-tick checks, on floats and tuples (the compiled path calls these same functions) --
@@ -104,16 +109,27 @@ def position_error(quad_pos: Vec3, ref_pos: Vec3) -> float:
 
 
 def safety_breach(fence_min: Vec3, fence_max: Vec3, quad_pos: Vec3, load_pos: Vec3, err: float,
-                  max_pos_err: float) -> int:
+                  max_pos_err: float, tip_floor: float) -> int:
     """Which safety limit the tick breaks: :data:`SAFE`, :data:`QUAD_OUTSIDE_FENCE`,
-    :data:`TIP_OUTSIDE_FENCE` or :data:`POSITION_ERROR_TOO_LARGE` (checked in that order)."""
+    :data:`TIP_OUTSIDE_FENCE` (the link tip outside the fence's box with its floor at
+    ``tip_floor`` [m], :func:`tip_fence_floor`) or :data:`POSITION_ERROR_TOO_LARGE` (checked in
+    that order)."""
     if not box_contains(fence_min, fence_max, quad_pos, FENCE_TOLERANCE):
         return QUAD_OUTSIDE_FENCE
-    if not box_contains(fence_min, fence_max, load_pos, FENCE_TOLERANCE):
+    if not box_contains((fence_min[0], fence_min[1], tip_floor), fence_max, load_pos, FENCE_TOLERANCE):
         return TIP_OUTSIDE_FENCE
     if err > max_pos_err:
         return POSITION_ERROR_TOO_LARGE
     return SAFE
+
+
+def tip_fence_floor(fence_floor: float, ground_z: float) -> float:
+    """The link tip's floor [m]: a fence floor at or below the ground ``ground_z`` becomes the
+    ground less TIP_BELOW_GROUND_ALLOWANCE for the tip, if that is lower (a fence whose floor is
+    the ground must not abort a gripper resting on it); a floor above the ground is kept."""
+    if fence_floor > ground_z + FENCE_TOLERANCE:
+        return fence_floor
+    return min(fence_floor, ground_z - TIP_BELOW_GROUND_ALLOWANCE)
 
 
 def gate_transition(paused: bool, err: float, tolerance: float) -> int:
@@ -246,6 +262,8 @@ class MissionExecutor:
         self._lift_watch: tuple[float, float] | None = None
         self._lift_failed = False
         self._pending_grasp: PendingGrasp | None = None
+        self._unloaded_vertical: float | None = None
+        self._vertical_reset: float | None = None
         self.controller = controller
         self._emit = emit
         self.progress = MissionProgress(objects=[ObjectOutcome(t.pick, t.place) for t in mission.tasks])
@@ -403,7 +421,7 @@ class MissionExecutor:
                 left = LIFT_CHECK_GRIPPER_WAIT - since
                 if left > 0.0:
                     yield self._hold("grasp_wait", i, left, dirs.grasp)
-            self._switch_mass(m.vehicle.tip_mass(obj.mass), "grasp", i)
+            self._switch_mass(m.vehicle.tip_mass(obj.mass), "grasp", i, before)
         self._lift_watch = (before, bound)
         up = (grasp_at[0], grasp_at[1], grasp_at[2] + LIFT_CHECK_HEIGHT)
         yield self._move("lift_check", i, up, LIFT_CHECK_SPEED, dirs.grasp)
@@ -432,11 +450,34 @@ class MissionExecutor:
         """The std [N] of the estimate's vertical component over the last LIFT_CHECK_NOISE_WINDOW."""
         return statistics.pstdev(self._recent_vertical) if len(self._recent_vertical) > 1 else 0.0
 
-    def _switch_mass(self, new_mass: float, why: str, task: int) -> None:
+    def _switch_mass(self, new_mass: float, why: str, task: int, vertical_before: float | None = None) -> None:
+        """Switch the controller's load mass. To an object's mass: remember the estimate's vertical
+        component without it (``vertical_before`` [N], the value before the gripper closed, else
+        the current one). Back to the gripper's: hand that value back to the estimator
+        (:meth:`take_vertical_dist_est`) and report the object's mass the change implies: what the
+        estimate learnt while the object was held is the error in its declared weight (and the
+        thrust-scale error's share of it), which leaves with it (controller/disturbance_force3.md §7)."""
         old = self.controller.vehicle.load_mass
         self.controller = self.controller.with_load_mass(new_mass)
+        measured: float | None = None
+        reset: float | None = None
+        if new_mass > old:
+            self._unloaded_vertical = self.vertical_dist_est if vertical_before is None else vertical_before
+        elif self._unloaded_vertical is not None:
+            reset, self._unloaded_vertical = self._unloaded_vertical, None
+            self._vertical_reset = reset
+            measured = (old - new_mass) - (self.vertical_dist_est - reset) / self.mission.vehicle.gravity
         self.emit(self._t, "recompute_cm", task,
-                  MassSwitched(old, new_mass, cause=why, cm_offset_m=self.controller.vehicle.cm_offset))
+                  MassSwitched(old, new_mass, cause=why, cm_offset_m=self.controller.vehicle.cm_offset,
+                               vertical_dist_est=None if reset is None else (self.vertical_dist_est, reset),
+                               object_mass_est_kg=measured))
+
+    def take_vertical_dist_est(self) -> float | None:
+        """The vertical component [N] the disturbance estimate is to take at this tick (once, after
+        a switch back to the gripper's mass), or None: the loop applies it
+        (:meth:`DecoupledController.dist_est_with_vertical`)."""
+        reset, self._vertical_reset = self._vertical_reset, None
+        return reset
 
     # -- the director's interface --------------------------------------------------------------
     def abort(self, reason: str) -> None:
@@ -528,7 +569,7 @@ class MissionExecutor:
         g = self._pending_grasp
         if g is not None and not g.switched and self._waiting is not None and t - g.sent_s >= LIFT_CHECK_GRIPPER_WAIT:
             # the gripper has had its closing time; its acknowledgement may come later
-            self._switch_mass(g.tip_mass, "grasp", g.task)
+            self._switch_mass(g.tip_mass, "grasp", g.task, g.before)
             self._pending_grasp = replace(g, switched=True)
         prog = self.progress
         if prog.finished:
@@ -618,11 +659,14 @@ class MissionExecutor:
 
     def _safety(self, state: VehicleState, err: float) -> str | None:
         fence, limit = self.mission.world.geofence, self.mission.safety.max_pos_err
-        breach = safety_breach(fence.min, fence.max, state.quad_pos, state.load_pos, err, limit)
+        floor = tip_fence_floor(fence.min[2], self.mission.world.ground_z)
+        breach = safety_breach(fence.min, fence.max, state.quad_pos, state.load_pos, err, limit, floor)
         if breach == QUAD_OUTSIDE_FENCE:
             return f"geofence: quadrotor at {_fmt(state.quad_pos)} left the box {_fmt(fence.min)}..{_fmt(fence.max)}"
         if breach == TIP_OUTSIDE_FENCE:
-            return f"geofence: link tip at {_fmt(state.load_pos)} left the box {_fmt(fence.min)}..{_fmt(fence.max)}"
+            tip_box = (fence.min[0], fence.min[1], floor)
+            return (f"geofence: link tip at {_fmt(state.load_pos)} left the box {_fmt(tip_box)}..{_fmt(fence.max)} "
+                    f"(the fence's, its floor {TIP_BELOW_GROUND_ALLOWANCE:g} m below the ground for the tip)")
         if breach == POSITION_ERROR_TOO_LARGE:
             return f"position error {err:.3f} m exceeds safety.max_pos_err {limit:g} m"
         return None

@@ -50,7 +50,9 @@ class Director(Protocol):
     of the action it asked for and returns the next action, or None; ``stop(t, reason)`` ends the
     run at once (a failsafe has made the vehicle safe); ``lifted_off(t, state)`` tells it that a
     vehicle with a ground phase (``LoopHooks.airborne``) has lifted off; ``done`` is True when the
-    run is over.
+    run is over; ``take_vertical_dist_est()`` returns, once, the vertical component [N] the
+    disturbance estimate is to take at this tick (a release hands back the estimate without the
+    object: controller/disturbance_force3.md §7), else None.
     """
 
     @property
@@ -67,6 +69,8 @@ class Director(Protocol):
     def action_finished(self, t: float, outcome: ActionOutcome) -> VehicleAction | None: ...
 
     def stop(self, t: float, reason: str) -> None: ...
+
+    def take_vertical_dist_est(self) -> float | None: ...
 
     def lifted_off(self, t: float, state: VehicleState) -> None: ...
 
@@ -331,6 +335,9 @@ def run_loop(
         action = director.update(t, state, dist_est)
         if action is not None:
             pending = _carry_out(director, vehicle, t, action)
+        vertical = director.take_vertical_dist_est()
+        if vertical is not None:
+            dist_est = director.controller.dist_est_with_vertical(dist_est, vertical, state.thrust_dir)
         if director.done:
             if record_final:
                 ref = director.reference.sample(t)

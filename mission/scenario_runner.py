@@ -142,6 +142,10 @@ class ScenarioScript:
     def lifted_off(self, t: float, state: VehicleState) -> None:
         """A scenario flies the simulator, which has no ground phase."""
 
+    def take_vertical_dist_est(self) -> float | None:
+        """A scenario's mass switches keep the estimate as it is (the paper's, spec §10)."""
+        return None
+
 
 def run_scenario(sc: Scenario, recorder: TickRecorder | None = None, events: EventSink = no_events,
                  fast: bool = False) -> ScenarioResult:

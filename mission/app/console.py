@@ -92,7 +92,12 @@ def describe(event: MissionEvent) -> str | None:
     if isinstance(p, Released):
         return f"  released {p.object} at {p.target}: {p.placement_error_m * 100:.1f} cm off"
     if isinstance(p, MassSwitched):
-        return f"  load mass {p.old:.3f} -> {p.new:.3f} kg (centre of mass re-computed)"
+        line = f"  load mass {p.old:.3f} -> {p.new:.3f} kg (centre of mass re-computed)"
+        if p.vertical_dist_est is not None:
+            line += f"; estimate's vertical {p.vertical_dist_est[0]:+.3f} -> {p.vertical_dist_est[1]:+.3f} N"
+        if p.object_mass_est_kg is not None:
+            line += f", the object weighed {p.object_mass_est_kg:.3f} kg by it"
+        return line
     if isinstance(p, Aborted):
         return f"ABORT: {p.reason}"
     if isinstance(p, FailsafeFired):

@@ -111,7 +111,10 @@ def format_report(r: RunReport) -> str:
         for e in rows:
             if isinstance(e.payload, MassSwitched):
                 task = "" if e.task is None else f"task {e.task}  "
-                out.append(f"  {e.t:10.3f}  {task}load mass {_value(e.payload.old)} -> {_value(e.payload.new)} kg")
+                line = f"  {e.t:10.3f}  {task}load mass {_value(e.payload.old)} -> {_value(e.payload.new)} kg"
+                if e.payload.object_mass_est_kg is not None:
+                    line += f"  (object {_value(e.payload.object_mass_est_kg)} kg by the estimate)"
+                out.append(line)
             else:
                 out.append(_event_line(e))
     if r.unreadable_events:
