@@ -24,6 +24,7 @@ from aeromanip.controller.types import Command, VehicleState
 from aeromanip.controller.vec3 import ZERO
 from aeromanip.mission.errors import UserError
 from aeromanip.mission.events import EventSink, FailsafeFired, Landed, MissionEvent, Notice
+from aeromanip.mission.executor import tip_fence_floor
 from aeromanip.mission.fast_compile import numba_available
 from aeromanip.mission.loop import LoopHooks, TickRecorder
 from aeromanip.mission.mission_model import Mission
@@ -119,7 +120,8 @@ def failsafe_limits(mission: Mission, loop_stall_s: float) -> FailsafeLimits:
     geofence, safe action."""
     fence = mission.world.geofence
     return FailsafeLimits(mission.safety.max_state_age, loop_stall_s, mission.safety.battery_min, fence.min, fence.max,
-                          SafeAction(mission.safety.safe_action))  # fmt: skip
+                          SafeAction(mission.safety.safe_action),
+                          tip_fence_floor(fence.min[2], mission.world.ground_z))  # fmt: skip
 
 
 def failsafe_event(trip: FailsafeTrip) -> FailsafeFired:

@@ -8,6 +8,9 @@ import time
 
 import pytest
 from aeromanip.controller.types import Command
+from aeromanip.mission.executor import tip_fence_floor
+from aeromanip.mission.mavlink_run import failsafe_limits
+from aeromanip.mission.mission_file import load_example
 from aeromanip.vehicles.mavlink.backend import SafeAction
 from aeromanip.vehicles.mavlink.failsafe import FailsafeCause, FailsafeLimits, FailsafeMonitor
 from aeromanip.vehicles.mavlink.link import MavlinkLink, mavlink
@@ -176,3 +179,19 @@ def test_the_hover_command_keeps_the_state_fresh_while_checked(sim, connect) -> 
         assert monitor.check(v.state()) is None
         v.apply(Command(0.0, (0.0, 0.0, 0.0)))
         v.advance(0.02)
+
+
+def test_the_link_tip_has_its_own_floor_and_the_quadrotor_the_fences() -> None:
+    lim = limits(geofence_min=(-5.0, -5.0, 0.0), tip_floor=-0.05)
+    resting_tip = (1.0, 0.6, -0.03)  # PX4 SIH over the bridge: a gripper on the ground read 3 cm low
+    assert lim.inside(resting_tip, tip=True)
+    assert not lim.inside(resting_tip)  # the quadrotor there has left the fence
+    assert not lim.inside((1.0, 0.6, -0.06), tip=True)
+    assert limits(geofence_min=(-5.0, -5.0, 0.0)).inside((0.0, 0.0, 0.0), tip=True)
+    assert not limits(geofence_min=(-5.0, -5.0, 0.0)).inside(resting_tip, tip=True)
+
+
+def test_the_missions_failsafe_limits_give_the_tip_the_executors_floor() -> None:
+    mission = load_example("pick-and-place")
+    lim = failsafe_limits(mission, 1.0)
+    assert lim.tip_floor == tip_fence_floor(mission.world.geofence.min[2], mission.world.ground_z) == -0.05

@@ -43,7 +43,9 @@ class FailsafeCause(enum.Enum):
 class FailsafeLimits:
     """max_state_age_s: host seconds since the older of position and attitude arrived;
     loop_stall_s: host seconds between two checks; battery_min: fraction 0..1; geofence_min /
-    geofence_max: the box corners in the world frame [m]; safe_action: what a failsafe commands."""
+    geofence_max: the box corners in the world frame [m]; safe_action: what a failsafe commands;
+    tip_floor: the link tip's floor [m, world z] (the mission's, a fence floor at the ground less
+    an allowance for a gripper resting on it; None: the fence's floor)."""
 
     max_state_age_s: float
     loop_stall_s: float
@@ -51,6 +53,7 @@ class FailsafeLimits:
     geofence_min: Vec3
     geofence_max: Vec3
     safe_action: SafeAction
+    tip_floor: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("max_state_age_s", "loop_stall_s"):
@@ -62,10 +65,12 @@ class FailsafeLimits:
         if not all(lo <= hi for lo, hi in zip(self.geofence_min, self.geofence_max, strict=True)):
             raise ValueError(f"geofence: min {self.geofence_min} is not below max {self.geofence_max}")
 
-    def inside(self, p: Vec3, floor: bool = True) -> bool:
+    def inside(self, p: Vec3, floor: bool = True, tip: bool = False) -> bool:
         """Whether ``p`` is inside the geofence box (the faces count as inside); ``floor`` False:
-        below the box's floor counts as inside (a vehicle standing on the ground)."""
-        lo_z = self.geofence_min[2] if floor else -math.inf
+        below the box's floor counts as inside (a vehicle standing on the ground); ``tip``: ``p`` is
+        the link tip, whose floor is ``tip_floor`` when one is set."""
+        lo_z = -math.inf if not floor else (
+            self.tip_floor if tip and self.tip_floor is not None else self.geofence_min[2])
         lows = (self.geofence_min[0], self.geofence_min[1], lo_z)
         return all(lo <= x <= hi for lo, x, hi in zip(lows, p, self.geofence_max, strict=True))
 
@@ -141,8 +146,8 @@ class FailsafeMonitor:
             return (FailsafeCause.LOOP_STALL, f"control loop stalled for {gap:.2f} s (limit {lim.loop_stall_s:g} s)",
                     (("gap_s", gap),))  # fmt: skip
         standing = v.backend.in_ground_phase
-        for what, p in (("quadrotor", state.quad_pos), ("link tip", state.load_pos)):
-            if not lim.inside(p, floor=not standing):
+        for what, p, tip in (("quadrotor", state.quad_pos, False), ("link tip", state.load_pos, True)):
+            if not lim.inside(p, floor=not standing, tip=tip):
                 return FailsafeCause.GEOFENCE, f"{what} at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m left the geofence", ()
         if h.battery_fraction is not None and h.battery_fraction < lim.battery_min:
             return (FailsafeCause.BATTERY, f"battery at {100 * h.battery_fraction:.0f} %, below the minimum "
