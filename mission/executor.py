@@ -466,7 +466,8 @@ class MissionExecutor:
         elif self._unloaded_vertical is not None:
             reset, self._unloaded_vertical = self._unloaded_vertical, None
             self._vertical_reset = reset
-            measured = (old - new_mass) - (self.vertical_dist_est - reset) / self.mission.vehicle.gravity
+            if why == "release":  # a grasp called missed weighed nothing: it held nothing
+                measured = (old - new_mass) - (self.vertical_dist_est - reset) / self.mission.vehicle.gravity
         self.emit(self._t, "recompute_cm", task,
                   MassSwitched(old, new_mass, cause=why, cm_offset_m=self.controller.vehicle.cm_offset,
                                vertical_dist_est=None if reset is None else (self.vertical_dist_est, reset),

@@ -173,6 +173,36 @@ def test_touchdown_on_the_stand_stops_the_vehicle_and_the_accelerometer_sees_the
     assert ph.truth().specific_force == pytest.approx(tuple(9.81 * x for x in truth.state.attitude[2]), abs=1e-9)
 
 
+@pytest.mark.parametrize("substeps", [1, 4])
+def test_the_accelerometer_over_a_sensor_period_keeps_the_velocity_change_of_an_impact_in_it(substeps: int) -> None:
+    """PX4's HIL step is 4 physics steps: the IMU reports their mean, so the touchdown's impulse is
+    in the velocity PX4 integrates whichever step it falls in (a sample of the last step alone
+    lost it 3 times in 4: EKF2 then kept descending 7-9 cm into the pad it was resting on)."""
+    ph = pick_and_place_physics()
+    vehicle = ph.sim.plant.vehicle
+    hover = hover_fraction(vehicle.total_mass * vehicle.gravity, 4, ph.thrust_max)
+    period = substeps * H
+    for _ in range(1000 // substeps):
+        ph.step([ph.curve.output_for(hover * 1.1)] * 4, period)
+    touched = 0
+    for _ in range(3):  # touchdowns at three phases of the sensor period
+        while not ph.truth().resting:
+            v0 = ph.truth().state.quad_vel[2]
+            ph.step([ph.curve.output_for(hover * 0.9)] * 4, period)
+            assert ph.time < 60.0
+        r = ph.truth().state.attitude
+        # the body z axis' world z component times the measured specific force, less g: the
+        # vertical acceleration; over the period it is the velocity change (to 0 at the stand)
+        dv = (r[2][2] * ph.truth().specific_force[2] - vehicle.gravity) * period
+        assert dv == pytest.approx(-v0, rel=0.1, abs=2e-3)
+        touched += 1
+        for _ in range(600 // substeps + touched):  # up again, a different number of steps each time
+            ph.step([ph.curve.output_for(hover * 1.1)] * 4, period)
+            if ph.truth().resting:
+                ph.step([ph.curve.output_for(hover * 1.2)] * 4, period)
+    assert touched == 3
+
+
 def test_gripper_closes_on_the_object_in_reach_and_releases_it_on_the_surface() -> None:
     ph = pick_and_place_physics()
     sim = ph.sim

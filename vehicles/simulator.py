@@ -750,10 +750,12 @@ class SimulatedVehicle:
 
     @property
     def specific_force(self) -> Vec3:
-        """What an accelerometer at the quadrotor's centre of mass measured over the last step of
-        :meth:`advance_motors`: the mean acceleration minus gravity, ``R^T ((V(t+h) - V(t))/h +
-        g e3)``, in the body frame FLU [m/s^2] (at rest level: ``(0, 0, +g)``), with R the
-        attitude at the end of the step."""
+        """What an accelerometer at the quadrotor's centre of mass measured over the last call of
+        :meth:`advance_motors`: the mean over its physics steps of each step's mean acceleration
+        minus gravity, ``R^T ((V(t+h) - V(t))/h + g e3)`` (R the attitude at the end of the step),
+        in the body frame FLU [m/s^2] (at rest level: ``(0, 0, +g)``). A mean, as an integrating
+        IMU reports it: an impact inside a sensor period keeps its velocity change (a sample of
+        the last step alone lost it 3 times in 4 at PX4's 4 ms step, and quadrupled it the 4th)."""
         return self._specific_force
 
     def advance_motors(self, thrust_commands: Sequence[float], duration: float) -> None:
@@ -771,13 +773,15 @@ class SimulatedVehicle:
         g = self._plant.vehicle.gravity
         h = self.physics_step
         start = self._t
+        fx = fy = fz = 0.0  # the sum of the steps' specific forces, whose mean the IMU reports
         for k in range(n):
             t = start + k * h
             s = self._s
             if self.resting:
                 total, _ = airframe.step_motors(commands)
                 if not self._lifts_off(total + b):
-                    self._specific_force = self._at_rest_force(g)
+                    rest = self._at_rest_force(g)
+                    fx, fy, fz = fx + rest[0], fy + rest[1], fz + rest[2]
                     self._tick()
                     self._record()
                     continue
@@ -791,9 +795,12 @@ class SimulatedVehicle:
             self.touch_down()
             s = self._s
             ax, ay, az = (s[9] - v0x) / h, (s[10] - v0y) / h, (s[11] - v0z) / h + g
-            self._specific_force = (s[12] * ax + s[15] * ay + s[18] * az, s[13] * ax + s[16] * ay + s[19] * az,
-                                    s[14] * ax + s[17] * ay + s[20] * az)
+            fx += s[12] * ax + s[15] * ay + s[18] * az
+            fy += s[13] * ax + s[16] * ay + s[19] * az
+            fz += s[14] * ax + s[17] * ay + s[20] * az
             self._record()
+        if n > 0:
+            self._specific_force = (fx / n, fy / n, fz / n)
 
     def _at_rest_force(self, gravity: float) -> Vec3:
         """The accelerometer at rest: ``R^T g e3``."""
