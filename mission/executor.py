@@ -37,6 +37,7 @@ from aeromanip.mission.events import (
     LiftedOff,
     MassSwitched,
     MissionEvent,
+    Notice,
     Payload,
     PhaseStarted,
     Released,
@@ -60,6 +61,14 @@ LANDING_TIP_CLEARANCE = 0.03
 LANDING_WAIT = 15.0
 # Height of the ascent before a grasp is retried [m].
 RETRY_ASCENT = 0.3
+# A release hold whose gate has stayed shut this long [s] (the load resting outside the placement
+# tolerance: friction holds it, the vehicle resting on it cannot close the error) lifts the load
+# PLACE_RETRY_LIFT [m] and places it again, PLACE_RETRIES times; then it releases where it is and
+# the placement test judges (PX4 over the bridge: a box touched down 5.07 cm off, the gate waited
+# 30 s and the mission aborted holding it).
+PLACE_GATE_WAIT = 5.0
+PLACE_RETRY_LIFT = 0.05
+PLACE_RETRIES = 2
 # Longest link-direction blend at the start of a phase [s].
 DIRECTION_BLEND_TIME = 2.0
 # Grasp confirmation by lifting (a vehicle that reports no gripper state): height [m] and speed
@@ -261,6 +270,7 @@ class MissionExecutor:
         self._recent_vertical: deque[float] = deque(maxlen=window)
         self._lift_watch: tuple[float, float] | None = None
         self._lift_failed = False
+        self._place_again = False
         self._pending_grasp: PendingGrasp | None = None
         self._unloaded_vertical: float | None = None
         self._vertical_reset: float | None = None
@@ -379,8 +389,22 @@ class MissionExecutor:
             release_at = m.release_point(target)
             yield self._move("transport", i, (release_at[0], release_at[1], cruise), prof.cruise_speed, dirs.cruise)
             yield self._hold("hover", i, prof.hover_time, dirs.descend)
-            yield self._move("descend_place", i, release_at, prof.descent_speed, dirs.descend, gated=True)
-            yield self._hold("release", i, prof.dwell_time, dirs.release, gated=True)
+            for attempt in range(PLACE_RETRIES + 1):
+                yield self._move("descend_place", i, release_at, prof.descent_speed, dirs.descend, gated=True)
+                yield self._hold("release", i, prof.dwell_time, dirs.release, gated=True)
+                if not self._place_again:
+                    break
+                self._place_again = False
+                if attempt == PLACE_RETRIES:
+                    self.emit(self._t, "release", i, Notice("warning", f"placement: the load still rests outside "
+                              f"{target.name}'s tolerance after {PLACE_RETRIES} re-placements: released where it is"))
+                    break
+                self.emit(self._t, "release", i, Notice("info", f"placement: the load rested outside {target.name}'s "
+                          f"tolerance for {PLACE_GATE_WAIT:g} s: lifting {PLACE_RETRY_LIFT * 100:g} cm to place it "
+                          f"again ({attempt + 1}/{PLACE_RETRIES})"))
+                up = (release_at[0], release_at[1], release_at[2] + PLACE_RETRY_LIFT)
+                yield self._move("place_lift", i, up, prof.descent_speed, dirs.release)
+                yield self._hold("hover", i, prof.hover_time, dirs.descend)
             assert self._state is not None
             tip = self._state.load_pos
             ok = _succeeded((yield RELEASE))
@@ -612,6 +636,11 @@ class MissionExecutor:
             return None
         if phase.gated and not self._aborting:
             self._gate(t, *self._gate_error(phase, err, ref))
+            if phase.name == "release" and self._paused is not None and t - self._paused.start_s >= PLACE_GATE_WAIT:
+                self._place_again = True  # the load rests outside the tolerance: lift it and place again
+                self._close_pause(t)
+                self._pos, self._dir = ref.quad_pos[0], ref.link_dir[0]
+                return self._next_phase(t)
         if self._lift_watch is not None and not self._aborting and lift_mismatch(
                 self.vertical_dist_est, self._lift_watch[0], self._lift_watch[1], vertical_err):
             self._lift_failed = True  # a missed grasp with the mass switched climbs: stop at once

@@ -7,8 +7,16 @@ from __future__ import annotations
 
 import pytest
 from aeromanip.controller.vec3 import add
-from aeromanip.mission.events import GatePaused, MissionEvent
-from aeromanip.mission.executor import MissionExecutor
+from aeromanip.mission.events import (
+    Aborted,
+    GatePaused,
+    GateResumed,
+    MissionEvent,
+    Notice,
+    PhaseStarted,
+    Released,
+)
+from aeromanip.mission.executor import PLACE_GATE_WAIT, PLACE_RETRIES, MissionExecutor
 from aeromanip.mission.mission_file import load_example
 from aeromanip.mission.runner import mission_controller
 from aeromanip.vehicles.simulator import rest_state
@@ -46,3 +54,56 @@ def test_a_load_outside_the_placement_tolerance_keeps_the_gate_shut() -> None:
     pauses = _release_pauses(0.06)
     assert len(pauses) == 1 and pauses[0].error == pytest.approx(0.06, abs=0.005)
     assert pauses[0].tolerance == pytest.approx(0.05)
+
+
+def _fly_release(offsets_y: list[float]) -> list[MissionEvent]:
+    """As :func:`_release_pauses`, the load resting ``offsets_y[k]`` [m] beside the reference in
+    the k-th release hold (the last offset for any later one): every event."""
+    events: list[MissionEvent] = []
+    mission = load_example("pick-and-place")
+    ex = MissionExecutor(mission, mission_controller(mission), 0.0, events.append)
+    dt = 1.0 / mission.control.rate_hz
+    t, holds, was_release = 0.0, 0, False
+    while t < 400.0 and not ex.progress.finished:
+        ref = ex.reference.sample(t)
+        in_release = ex.reference.phase.name == "release"
+        if in_release and not was_release:
+            holds += 1
+        was_release = in_release
+        offset = offsets_y[min(holds, len(offsets_y)) - 1] if in_release else 0.0
+        pos = add(ref.quad_pos[0], (0.0, offset, 0.0))
+        action = ex.update(t, rest_state(pos, ref.link_dir[0], mission.vehicle.link_length), (0.0, 0.0, 0.0))
+        if action is not None:
+            ex.action_finished(t, ActionOutcome(action, True))
+        t += dt
+    return events
+
+
+def _phases(events: list[MissionEvent]) -> list[str]:
+    return [e.phase for e in events if isinstance(e.payload, PhaseStarted) and e.phase is not None]
+
+
+def test_a_load_resting_outside_the_tolerance_is_lifted_and_placed_again() -> None:
+    events = _fly_release([0.06, 0.0])
+    phases = _phases(events)
+    at = phases.index("release")
+    assert phases[at:at + 5] == ["release", "place_lift", "hover", "descend_place", "release"]
+    pauses = [e for e in events if isinstance(e.payload, GatePaused) and e.phase == "release"]
+    resumes = [e for e in events if isinstance(e.payload, GateResumed) and e.phase == "release"]
+    assert len(pauses) == 1 and len(resumes) == 1
+    assert resumes[0].t - pauses[0].t == pytest.approx(PLACE_GATE_WAIT, abs=0.03)
+    released = [e.payload for e in events if isinstance(e.payload, Released)]
+    assert len(released) == 1 and released[0].success and released[0].placement_error_m < 0.01
+    assert not any(isinstance(e.payload, Aborted) for e in events)
+
+
+def test_a_load_that_stays_outside_is_released_after_the_retries_and_counted_not_placed() -> None:
+    events = _fly_release([0.06])
+    phases = _phases(events)
+    assert phases.count("place_lift") == PLACE_RETRIES and phases.count("release") == PLACE_RETRIES + 1
+    released = [e.payload for e in events if isinstance(e.payload, Released)]
+    assert len(released) == 1 and released[0].placement_error_m == pytest.approx(0.06, abs=0.005)
+    notices = [e.payload.message for e in events if isinstance(e.payload, Notice)]
+    assert len(notices) == PLACE_RETRIES + 1 and "released where it is" in notices[-1]
+    assert not any(isinstance(e.payload, Aborted) for e in events)  # the mission flies home and lands
+    assert phases[-1] == "land"
