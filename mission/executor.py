@@ -273,6 +273,10 @@ class MissionExecutor:
         self._place_again = False
         self._pending_grasp: PendingGrasp | None = None
         self._unloaded_vertical: float | None = None
+        self._air_vertical = 0.0
+        """The estimate's vertical component [N] at the start of the last descent to a grasp."""
+        self._air_vertical_held = 0.0
+        """... and at the start of the last descent to a placement, the object held."""
         self._vertical_reset: float | None = None
         self.controller = controller
         self._emit = emit
@@ -354,6 +358,7 @@ class MissionExecutor:
                 yield RELEASE
             yield self._hold("hover", i, prof.hover_time, dirs.descend)
             while True:
+                self._air_vertical = self.vertical_dist_est  # settled in the air without the object
                 yield self._move("descend_pick", i, grasp_at, prof.descent_speed, dirs.descend, gated=True)
                 yield self._hold("grasp", i, prof.dwell_time, dirs.grasp, gated=True)
                 outcome.grasp_attempts += 1
@@ -390,6 +395,8 @@ class MissionExecutor:
             yield self._move("transport", i, (release_at[0], release_at[1], cruise), prof.cruise_speed, dirs.cruise)
             yield self._hold("hover", i, prof.hover_time, dirs.descend)
             for attempt in range(PLACE_RETRIES + 1):
+                if attempt == 0:  # settled in the air with the object, before it touches anything
+                    self._air_vertical_held = self.vertical_dist_est
                 yield self._move("descend_place", i, release_at, prof.descent_speed, dirs.descend, gated=True)
                 yield self._hold("release", i, prof.dwell_time, dirs.release, gated=True)
                 if not self._place_again:
@@ -407,12 +414,16 @@ class MissionExecutor:
                 yield self._hold("hover", i, prof.hover_time, dirs.descend)
             assert self._state is not None
             tip = self._state.load_pos
+            # switched at the command, not at the acknowledgement: the load rests on the target, so
+            # its weight's feed-forward leaving a moment early only presses it down, while PX4
+            # acknowledges 1 s after its output opened (the vehicle, rid of the box and still
+            # lifting it, rose 46 cm over the bridge)
+            self._switch_mass(m.vehicle.tip_mass(0.0), "release", i)
             ok = _succeeded((yield RELEASE))
             err = math.hypot(tip[0] - target.position[0], tip[1] - target.position[1])
             outcome.placement_error_m = err
             outcome.placed = ok and err <= target.placement_tolerance
             self.emit(self._t, "release", i, Released(obj.name, target.name, ok, err, tip))
-            self._switch_mass(m.vehicle.tip_mass(0.0), "release", i)
             yield self._hold("recompute_cm", i, prof.hover_time, dirs.release)
             yield self._move("ascend", i, (release_at[0], release_at[1], cruise), prof.descent_speed, dirs.cruise)
         yield self._move("return_home", None, (home[0], home[1], cruise), prof.cruise_speed, dirs.cruise)
@@ -478,9 +489,11 @@ class MissionExecutor:
         """Switch the controller's load mass. To an object's mass: remember the estimate's vertical
         component without it (``vertical_before`` [N], the value before the gripper closed, else
         the current one). Back to the gripper's: hand that value back to the estimator
-        (:meth:`take_vertical_dist_est`) and report the object's mass the change implies: what the
-        estimate learnt while the object was held is the error in its declared weight (and the
-        thrust-scale error's share of it), which leaves with it (controller/disturbance_force3.md §7)."""
+        (:meth:`take_vertical_dist_est`): what the estimate learnt while the object was held is the
+        error in its declared weight (and the thrust-scale error's share of it), which leaves with
+        it (controller/disturbance_force3.md §7). A release also reports the object's mass that the
+        estimate's change implies, from its values in the air at the starts of the descents to the
+        grasp and to the placement (at the release the load rests on the target, which carries some of it)."""
         old = self.controller.vehicle.load_mass
         self.controller = self.controller.with_load_mass(new_mass)
         measured: float | None = None
@@ -490,8 +503,9 @@ class MissionExecutor:
         elif self._unloaded_vertical is not None:
             reset, self._unloaded_vertical = self._unloaded_vertical, None
             self._vertical_reset = reset
-            if why == "release":  # a grasp called missed weighed nothing: it held nothing
-                measured = (old - new_mass) - (self.vertical_dist_est - reset) / self.mission.vehicle.gravity
+            if why == "release":  # from the estimate in the air, with and without the object
+                learnt = self._air_vertical_held - self._air_vertical
+                measured = (old - new_mass) - learnt / self.mission.vehicle.gravity
         self.emit(self._t, "recompute_cm", task,
                   MassSwitched(old, new_mass, cause=why, cm_offset_m=self.controller.vehicle.cm_offset,
                                vertical_dist_est=None if reset is None else (self.vertical_dist_est, reset),

@@ -11,6 +11,7 @@ from aeromanip.mission.events import (
     Aborted,
     GatePaused,
     GateResumed,
+    MassSwitched,
     MissionEvent,
     Notice,
     PhaseStarted,
@@ -20,7 +21,7 @@ from aeromanip.mission.executor import PLACE_GATE_WAIT, PLACE_RETRIES, MissionEx
 from aeromanip.mission.mission_file import load_example
 from aeromanip.mission.runner import mission_controller
 from aeromanip.vehicles.simulator import rest_state
-from aeromanip.vehicles.vehicle import ActionOutcome
+from aeromanip.vehicles.vehicle import RELEASE, ActionOutcome
 
 
 def _release_pauses(offset_y: float) -> list[GatePaused]:
@@ -107,3 +108,32 @@ def test_a_load_that_stays_outside_is_released_after_the_retries_and_counted_not
     assert len(notices) == PLACE_RETRIES + 1 and "released where it is" in notices[-1]
     assert not any(isinstance(e.payload, Aborted) for e in events)  # the mission flies home and lands
     assert phases[-1] == "land"
+
+
+def test_the_release_switches_the_mass_at_the_command_not_at_a_late_acknowledgement() -> None:
+    """PX4 acknowledges a gripper command 1 s after its output moved: the executor must not wait
+    for it to drop the load's weight from the controller."""
+    events: list[MissionEvent] = []
+    mission = load_example("pick-and-place")
+    ex = MissionExecutor(mission, mission_controller(mission), 0.0, events.append)
+    dt = 1.0 / mission.control.rate_hz
+    t, pending, sent_at, mass_at_command = 0.0, None, None, None
+    while t < 200.0 and not ex.progress.finished:
+        ref = ex.reference.sample(t)
+        state = rest_state(ref.quad_pos[0], ref.link_dir[0], mission.vehicle.link_length)
+        if pending is not None and t >= pending[1]:
+            action = ex.action_finished(t, ActionOutcome(pending[0], True))
+            pending = None if action is None else (action, t)
+        action = ex.update(t, state, (0.0, 0.0, 0.0))
+        if action is not None:
+            late = 1.0 if action == RELEASE else 0.0
+            if action == RELEASE and sent_at is None:
+                sent_at, mass_at_command = t, ex.controller.vehicle.load_mass
+            pending = (action, t + late)
+        t += dt
+    switches = [e for e in events if isinstance(e.payload, MassSwitched) and e.payload.cause == "release"]
+    assert sent_at is not None and len(switches) == 1
+    assert switches[0].t == sent_at
+    assert mass_at_command == pytest.approx(mission.vehicle.tip_mass(0.0))
+    released = [e for e in events if isinstance(e.payload, Released)]
+    assert released[0].t == pytest.approx(sent_at + 1.0, abs=dt)
