@@ -410,6 +410,10 @@ class MissionExecutor:
                           f"tolerance for {PLACE_GATE_WAIT:g} s: lifting {PLACE_RETRY_LIFT * 100:g} cm to place it "
                           f"again ({attempt + 1}/{PLACE_RETRIES})"))
                 up = (release_at[0], release_at[1], release_at[2] + PLACE_RETRY_LIFT)
+                # resting on the target the estimate took the surface's support for a disturbance
+                # (ArduPilot over the bridge: the lift stayed on the pad, the gate shut, 30 s, abort):
+                # hand it back its value in the air with the load, as a release does without it
+                self._vertical_reset = self._air_vertical_held
                 yield self._move("place_lift", i, up, prof.descent_speed, dirs.release)
                 yield self._hold("hover", i, prof.hover_time, dirs.descend)
             assert self._state is not None

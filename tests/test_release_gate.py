@@ -57,9 +57,11 @@ def test_a_load_outside_the_placement_tolerance_keeps_the_gate_shut() -> None:
     assert pauses[0].tolerance == pytest.approx(0.05)
 
 
-def _fly_release(offsets_y: list[float]) -> list[MissionEvent]:
+def _fly_release(offsets_y: list[float], resets: list[tuple[str, float]] | None = None) -> list[MissionEvent]:
     """As :func:`_release_pauses`, the load resting ``offsets_y[k]`` [m] beside the reference in
-    the k-th release hold (the last offset for any later one): every event."""
+    the k-th release hold (the last offset for any later one): every event. The estimate's vertical
+    component is 0.5 N in the air and 1.5 N in a release hold (the surface's support); the
+    estimate values handed back go to ``resets`` with the phase they start."""
     events: list[MissionEvent] = []
     mission = load_example("pick-and-place")
     ex = MissionExecutor(mission, mission_controller(mission), 0.0, events.append)
@@ -73,9 +75,13 @@ def _fly_release(offsets_y: list[float]) -> list[MissionEvent]:
         was_release = in_release
         offset = offsets_y[min(holds, len(offsets_y)) - 1] if in_release else 0.0
         pos = add(ref.quad_pos[0], (0.0, offset, 0.0))
-        action = ex.update(t, rest_state(pos, ref.link_dir[0], mission.vehicle.link_length), (0.0, 0.0, 0.0))
+        action = ex.update(t, rest_state(pos, ref.link_dir[0], mission.vehicle.link_length),
+                           (0.0, 0.0, 1.5 if in_release else 0.5))
         if action is not None:
             ex.action_finished(t, ActionOutcome(action, True))
+        reset = ex.take_vertical_dist_est()
+        if reset is not None and resets is not None:
+            resets.append((ex.reference.phase.name, reset))
         t += dt
     return events
 
@@ -85,7 +91,8 @@ def _phases(events: list[MissionEvent]) -> list[str]:
 
 
 def test_a_load_resting_outside_the_tolerance_is_lifted_and_placed_again() -> None:
-    events = _fly_release([0.06, 0.0])
+    resets: list[tuple[str, float]] = []
+    events = _fly_release([0.06, 0.0], resets)
     phases = _phases(events)
     at = phases.index("release")
     assert phases[at:at + 5] == ["release", "place_lift", "hover", "descend_place", "release"]
@@ -96,6 +103,9 @@ def test_a_load_resting_outside_the_tolerance_is_lifted_and_placed_again() -> No
     released = [e.payload for e in events if isinstance(e.payload, Released)]
     assert len(released) == 1 and released[0].success and released[0].placement_error_m < 0.01
     assert not any(isinstance(e.payload, Aborted) for e in events)
+    # the lift starts from the estimate in the air with the load (not the surface's support), the
+    # release hands back the one without it (both 0.5 N here)
+    assert resets[0] == ("place_lift", 0.5) and [v for _, v in resets] == [0.5, 0.5]
 
 
 def test_a_load_that_stays_outside_is_released_after_the_retries_and_counted_not_placed() -> None:
