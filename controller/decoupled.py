@@ -377,18 +377,18 @@ class DecoupledController:
         vertical = max(-self.gains.dist_bound, min(self.gains.dist_bound, vertical))
         return (0.0, 0.0, vertical) if self.gains.disturbance_model == "force3" else vertical
 
-    def dist_est_with_vertical(self, dist_est: DistEst, vertical: float, thrust_dir: Vec3) -> DistEst:
-        """The estimate with its force's vertical (e3) component set to ``vertical`` [N] and the
-        horizontal ones kept (``force3``), or the b_hat whose force ``b_hat r`` has that vertical
-        component along the current thrust direction ``r`` (``thrust``; unchanged when ``r`` does
+    def dist_est_for_force(self, dist_est: DistEst, force: Vec3, thrust_dir: Vec3) -> DistEst:
+        """The estimate that stands for the force ``force`` [N, world]: that force (``force3``), or
+        the b_hat whose force ``b_hat r`` along the current thrust direction ``r`` has its vertical
+        component (``thrust``, which has no horizontal part; ``dist_est`` unchanged when ``r`` does
         not point up); inside the projection's outer bound ``b_max + eps``. What a release hands
         back to the estimator (controller/disturbance_force3.md §7)."""
         radius = self.gains.dist_bound + self.gains.proj_margin
         if isinstance(dist_est, tuple):
-            return euler_step_in_ball((dist_est[0], dist_est[1], vertical), ZERO, 0.0, radius)
+            return euler_step_in_ball(force, ZERO, 0.0, radius)
         if thrust_dir[2] <= 0.0:
             return dist_est
-        return euler_step(vertical / thrust_dir[2], 0.0, 0.0, radius)
+        return euler_step(force[2] / thrust_dir[2], 0.0, 0.0, radius)
 
     def advance_dist_est(self, dist_est: DistEst, rate: DistEst, dt: float) -> DistEst:
         """One explicit Euler step ``dist_est + dt rate`` of the estimator (a sampled-data loop

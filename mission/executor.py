@@ -24,7 +24,7 @@ from dataclasses import dataclass, field, replace
 
 from aeromanip.controller.decoupled import DecoupledController, dist_est_force
 from aeromanip.controller.types import DistEst, RefSample, VehicleState
-from aeromanip.controller.vec3 import E3, Vec3, norm, scale, sub
+from aeromanip.controller.vec3 import E3, ZERO, Vec3, norm, scale, sub
 from aeromanip.mission.events import (
     Aborted,
     EventSink,
@@ -273,11 +273,13 @@ class MissionExecutor:
         self._place_again = False
         self._pending_grasp: PendingGrasp | None = None
         self._unloaded_vertical: float | None = None
-        self._air_vertical = 0.0
-        """The estimate's vertical component [N] at the start of the last descent to a grasp."""
-        self._air_vertical_held = 0.0
-        """... and at the start of the last descent to a placement, the object held."""
-        self._vertical_reset: float | None = None
+        self._dist_force: Vec3 = ZERO
+        """The disturbance estimate as a force [N, world] at the current tick."""
+        self._air_force: Vec3 = ZERO
+        """... at the start of the last descent to a grasp (in the air, without the object)."""
+        self._air_force_held: Vec3 = ZERO
+        """... at the start of the last descent to a placement (in the air, the object held)."""
+        self._dist_est_reset: Vec3 | None = None
         self.controller = controller
         self._emit = emit
         self.progress = MissionProgress(objects=[ObjectOutcome(t.pick, t.place) for t in mission.tasks])
@@ -358,7 +360,7 @@ class MissionExecutor:
                 yield RELEASE
             yield self._hold("hover", i, prof.hover_time, dirs.descend)
             while True:
-                self._air_vertical = self.vertical_dist_est  # settled in the air without the object
+                self._air_force = self._dist_force  # settled in the air without the object
                 yield self._move("descend_pick", i, grasp_at, prof.descent_speed, dirs.descend, gated=True)
                 yield self._hold("grasp", i, prof.dwell_time, dirs.grasp, gated=True)
                 outcome.grasp_attempts += 1
@@ -396,7 +398,7 @@ class MissionExecutor:
             yield self._hold("hover", i, prof.hover_time, dirs.descend)
             for attempt in range(PLACE_RETRIES + 1):
                 if attempt == 0:  # settled in the air with the object, before it touches anything
-                    self._air_vertical_held = self.vertical_dist_est
+                    self._air_force_held = self._dist_force
                 yield self._move("descend_place", i, release_at, prof.descent_speed, dirs.descend, gated=True)
                 yield self._hold("release", i, prof.dwell_time, dirs.release, gated=True)
                 if not self._place_again:
@@ -413,7 +415,7 @@ class MissionExecutor:
                 # resting on the target the estimate took the surface's support for a disturbance
                 # (ArduPilot over the bridge: the lift stayed on the pad, the gate shut, 30 s, abort):
                 # hand it back its value in the air with the load, as a release does without it
-                self._vertical_reset = self._air_vertical_held
+                self._dist_est_reset = self._air_force_held
                 yield self._move("place_lift", i, up, prof.descent_speed, dirs.release)
                 yield self._hold("hover", i, prof.hover_time, dirs.descend)
             assert self._state is not None
@@ -493,7 +495,8 @@ class MissionExecutor:
         """Switch the controller's load mass. To an object's mass: remember the estimate's vertical
         component without it (``vertical_before`` [N], the value before the gripper closed, else
         the current one). Back to the gripper's: hand that value back to the estimator
-        (:meth:`take_vertical_dist_est`): what the estimate learnt while the object was held is the
+        (:meth:`take_dist_est_reset`; a release with the horizontal part it had in the air before
+        the descent to the target): what the estimate learnt while the object was held is the
         error in its declared weight (and the thrust-scale error's share of it), which leaves with
         it (controller/disturbance_force3.md §7). A release also reports the object's mass that the
         estimate's change implies, from its values in the air at the starts of the descents to the
@@ -506,20 +509,25 @@ class MissionExecutor:
             self._unloaded_vertical = self.vertical_dist_est if vertical_before is None else vertical_before
         elif self._unloaded_vertical is not None:
             reset, self._unloaded_vertical = self._unloaded_vertical, None
-            self._vertical_reset = reset
-            if why == "release":  # from the estimate in the air, with and without the object
-                learnt = self._air_vertical_held - self._air_vertical
+            if why == "release":
+                # the horizontal part from the air too: resting on the target, the estimate wound up
+                # what friction held (PX4 over the bridge: 1.8 N after 15 s on the drop zone; the
+                # released vehicle shot 28 cm sideways and the tip hit the ground)
+                self._dist_est_reset = (self._air_force_held[0], self._air_force_held[1], reset)
+                learnt = self._air_force_held[2] - self._air_force[2]  # in the air, with and without it
                 measured = (old - new_mass) - learnt / self.mission.vehicle.gravity
+            else:  # a grasp called missed, in the air: the horizontal part as it is
+                self._dist_est_reset = (self._dist_force[0], self._dist_force[1], reset)
         self.emit(self._t, "recompute_cm", task,
                   MassSwitched(old, new_mass, cause=why, cm_offset_m=self.controller.vehicle.cm_offset,
                                vertical_dist_est=None if reset is None else (self.vertical_dist_est, reset),
                                object_mass_est_kg=measured))
 
-    def take_vertical_dist_est(self) -> float | None:
-        """The vertical component [N] the disturbance estimate is to take at this tick (once, after
-        a switch back to the gripper's mass), or None: the loop applies it
-        (:meth:`DecoupledController.dist_est_with_vertical`)."""
-        reset, self._vertical_reset = self._vertical_reset, None
+    def take_dist_est_reset(self) -> Vec3 | None:
+        """The force [N, world] the disturbance estimate is to stand for from this tick (once, after
+        a switch back to the gripper's mass or before a re-placement's lift), or None: the loop
+        applies it (:meth:`DecoupledController.dist_est_for_force`)."""
+        reset, self._dist_est_reset = self._dist_est_reset, None
         return reset
 
     # -- the director's interface --------------------------------------------------------------
@@ -607,7 +615,8 @@ class MissionExecutor:
         returns the action to carry out on the vehicle, or None."""
         self._t = t
         self._state = state
-        self.vertical_dist_est = dist_est_force(dist_est, state.thrust_dir)[2]
+        self._dist_force = dist_est_force(dist_est, state.thrust_dir)
+        self.vertical_dist_est = self._dist_force[2]
         self._recent_vertical.append(self.vertical_dist_est)
         g = self._pending_grasp
         if g is not None and not g.switched and self._waiting is not None and t - g.sent_s >= LIFT_CHECK_GRIPPER_WAIT:

@@ -27,7 +27,7 @@ from aeromanip.controller.compensation import CompensationMemory, Compensator
 from aeromanip.controller.decoupled import ControlOutput, DecoupledController
 from aeromanip.controller.references import Reference
 from aeromanip.controller.types import Command, DistEst, RefSample, VehicleState
-from aeromanip.controller.vec3 import norm
+from aeromanip.controller.vec3 import Vec3, norm
 from aeromanip.controller.velocity_bias import VelocityBiasEstimate, VelocityBiasObserver
 from aeromanip.vehicles.vehicle import ActionOutcome, Vehicle, VehicleAction
 
@@ -50,9 +50,10 @@ class Director(Protocol):
     of the action it asked for and returns the next action, or None; ``stop(t, reason)`` ends the
     run at once (a failsafe has made the vehicle safe); ``lifted_off(t, state)`` tells it that a
     vehicle with a ground phase (``LoopHooks.airborne``) has lifted off; ``done`` is True when the
-    run is over; ``take_vertical_dist_est()`` returns, once, the vertical component [N] the
-    disturbance estimate is to take at this tick (a release hands back the estimate without the
-    object: controller/disturbance_force3.md §7), else None.
+    run is over; ``take_dist_est_reset()`` returns, once, the force [N, world] the disturbance
+    estimate is to stand for from this tick (a release hands back the estimate without the object
+    and without what resting on the target taught it: controller/disturbance_force3.md §7), else
+    None.
     """
 
     @property
@@ -70,7 +71,7 @@ class Director(Protocol):
 
     def stop(self, t: float, reason: str) -> None: ...
 
-    def take_vertical_dist_est(self) -> float | None: ...
+    def take_dist_est_reset(self) -> Vec3 | None: ...
 
     def lifted_off(self, t: float, state: VehicleState) -> None: ...
 
@@ -335,9 +336,9 @@ def run_loop(
         action = director.update(t, state, dist_est)
         if action is not None:
             pending = _carry_out(director, vehicle, t, action)
-        vertical = director.take_vertical_dist_est()
-        if vertical is not None:
-            dist_est = director.controller.dist_est_with_vertical(dist_est, vertical, state.thrust_dir)
+        reset = director.take_dist_est_reset()
+        if reset is not None:
+            dist_est = director.controller.dist_est_for_force(dist_est, reset, state.thrust_dir)
         if director.done:
             if record_final:
                 ref = director.reference.sample(t)

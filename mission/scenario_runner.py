@@ -142,7 +142,7 @@ class ScenarioScript:
     def lifted_off(self, t: float, state: VehicleState) -> None:
         """A scenario flies the simulator, which has no ground phase."""
 
-    def take_vertical_dist_est(self) -> float | None:
+    def take_dist_est_reset(self) -> Vec3 | None:
         """A scenario's mass switches keep the estimate as it is (the paper's, spec §10)."""
         return None
 

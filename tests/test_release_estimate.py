@@ -31,9 +31,9 @@ def controller(model: str) -> DecoupledController:
 
 @settings(deadline=None, max_examples=200)
 @given(st.tuples(fl(-2.0, 2.0), fl(-2.0, 2.0), fl(-2.0, 2.0)), fl(-3.0, 3.0))
-def test_force3_reset_sets_the_vertical_keeps_the_horizontal_and_the_bound(d: tuple[float, float, float],
-                                                                          vertical: float) -> None:
-    out = controller("force3").dist_est_with_vertical(d, vertical, (0.0, 0.0, 1.0))
+def test_force3_reset_stands_for_the_force_within_the_bound(d: tuple[float, float, float],
+                                                           vertical: float) -> None:
+    out = controller("force3").dist_est_for_force((0.3, -0.2, 0.1), (d[0], d[1], vertical), (0.0, 0.0, 1.0))
     assert isinstance(out, tuple)
     size = math.sqrt(sum(c * c for c in out))
     assert size <= RADIUS * (1.0 + 1e-12)
@@ -51,7 +51,7 @@ def test_thrust_reset_gives_the_force_the_vertical_component(b: float, vertical:
                                                              azimuth: float) -> None:
     r = (math.sin(tilt) * math.cos(azimuth), math.sin(tilt) * math.sin(azimuth), math.cos(tilt))
     ctrl = controller("thrust")
-    out = ctrl.dist_est_with_vertical(b, vertical, r)
+    out = ctrl.dist_est_for_force(b, (0.4, -0.7, vertical), r)
     assert isinstance(out, float)
     assert abs(out) <= RADIUS
     if abs(vertical / r[2]) <= RADIUS:
@@ -61,13 +61,13 @@ def test_thrust_reset_gives_the_force_the_vertical_component(b: float, vertical:
 
 
 def test_thrust_reset_leaves_an_estimate_whose_thrust_does_not_point_up() -> None:
-    assert controller("thrust").dist_est_with_vertical(0.7, 0.2, (1.0, 0.0, 0.0)) == 0.7
+    assert controller("thrust").dist_est_for_force(0.7, (0.0, 0.0, 0.2), (1.0, 0.0, 0.0)) == 0.7
 
 
 def fly(object_factor: float, reset: bool, monkeypatch: pytest.MonkeyPatch) -> MissionResult:
     """The shipped example without gusts, its box ``object_factor`` times as heavy as declared."""
     if not reset:
-        monkeypatch.setattr(MissionExecutor, "take_vertical_dist_est", lambda self: None)
+        monkeypatch.setattr(MissionExecutor, "take_dist_est_reset", lambda self: None)
     m = load_example("pick-and-place")
     m = replace(m, simulator=replace(m.simulator, turbulence=replace(m.simulator.turbulence, force_std=0.0)))
     truth = nominal_truth(m).with_object("box", lambda o: replace(o, mass=o.mass * object_factor))

@@ -6,7 +6,7 @@ the load."""
 from __future__ import annotations
 
 import pytest
-from aeromanip.controller.vec3 import add
+from aeromanip.controller.vec3 import Vec3, add
 from aeromanip.mission.events import (
     Aborted,
     GatePaused,
@@ -57,11 +57,11 @@ def test_a_load_outside_the_placement_tolerance_keeps_the_gate_shut() -> None:
     assert pauses[0].tolerance == pytest.approx(0.05)
 
 
-def _fly_release(offsets_y: list[float], resets: list[tuple[str, float]] | None = None) -> list[MissionEvent]:
+def _fly_release(offsets_y: list[float], resets: list[tuple[str, Vec3]] | None = None) -> list[MissionEvent]:
     """As :func:`_release_pauses`, the load resting ``offsets_y[k]`` [m] beside the reference in
     the k-th release hold (the last offset for any later one): every event. The estimate's vertical
-    component is 0.5 N in the air and 1.5 N in a release hold (the surface's support); the
-    estimate values handed back go to ``resets`` with the phase they start."""
+    estimate is (0.2, -0.1, 0.5) N in the air and (1.2, 0.4, 1.5) N in a release hold (what resting
+    there teaches it); the forces handed back go to ``resets`` with the phase they start."""
     events: list[MissionEvent] = []
     mission = load_example("pick-and-place")
     ex = MissionExecutor(mission, mission_controller(mission), 0.0, events.append)
@@ -76,10 +76,10 @@ def _fly_release(offsets_y: list[float], resets: list[tuple[str, float]] | None 
         offset = offsets_y[min(holds, len(offsets_y)) - 1] if in_release else 0.0
         pos = add(ref.quad_pos[0], (0.0, offset, 0.0))
         action = ex.update(t, rest_state(pos, ref.link_dir[0], mission.vehicle.link_length),
-                           (0.0, 0.0, 1.5 if in_release else 0.5))
+                           (1.2, 0.4, 1.5) if in_release else (0.2, -0.1, 0.5))
         if action is not None:
             ex.action_finished(t, ActionOutcome(action, True))
-        reset = ex.take_vertical_dist_est()
+        reset = ex.take_dist_est_reset()
         if reset is not None and resets is not None:
             resets.append((ex.reference.phase.name, reset))
         t += dt
@@ -91,7 +91,7 @@ def _phases(events: list[MissionEvent]) -> list[str]:
 
 
 def test_a_load_resting_outside_the_tolerance_is_lifted_and_placed_again() -> None:
-    resets: list[tuple[str, float]] = []
+    resets: list[tuple[str, Vec3]] = []
     events = _fly_release([0.06, 0.0], resets)
     phases = _phases(events)
     at = phases.index("release")
@@ -103,9 +103,9 @@ def test_a_load_resting_outside_the_tolerance_is_lifted_and_placed_again() -> No
     released = [e.payload for e in events if isinstance(e.payload, Released)]
     assert len(released) == 1 and released[0].success and released[0].placement_error_m < 0.01
     assert not any(isinstance(e.payload, Aborted) for e in events)
-    # the lift starts from the estimate in the air with the load (not the surface's support), the
-    # release hands back the one without it (both 0.5 N here)
-    assert resets[0] == ("place_lift", 0.5) and [v for _, v in resets] == [0.5, 0.5]
+    # the lift starts from the estimate in the air with the load (not what resting taught it), the
+    # release hands back the one without it (the same values here)
+    assert resets[0] == ("place_lift", (0.2, -0.1, 0.5)) and [v for _, v in resets] == [(0.2, -0.1, 0.5)] * 2
 
 
 def test_a_load_that_stays_outside_is_released_after_the_retries_and_counted_not_placed() -> None:
