@@ -141,12 +141,12 @@ def tip_fence_floor(fence_floor: float, ground_z: float) -> float:
     return min(fence_floor, ground_z - TIP_BELOW_GROUND_ALLOWANCE)
 
 
-def gate_transition(paused: bool, err: float, tolerance: float) -> int:
+def gate_transition(paused: bool, err: float, tolerance: float, resume_fraction: float = GATE_RESUME_FRACTION) -> int:
     """The tolerance gate at a tick: :data:`GATE_PAUSES` (running, error above the tolerance),
-    :data:`GATE_RESUMES` (paused, error back below GATE_RESUME_FRACTION of it) or :data:`GATE_HOLDS`."""
+    :data:`GATE_RESUMES` (paused, error back below ``resume_fraction`` of it) or :data:`GATE_HOLDS`."""
     if not paused:
         return GATE_PAUSES if err > tolerance else GATE_HOLDS
-    return GATE_RESUMES if err <= GATE_RESUME_FRACTION * tolerance else GATE_HOLDS
+    return GATE_RESUMES if err <= resume_fraction * tolerance else GATE_HOLDS
 
 
 def phase_complete(warp_target: float, progress: float, duration: float) -> bool:
@@ -701,7 +701,11 @@ class MissionExecutor:
 
     def _gate(self, t: float, err: float, tol: float, phase: Phase) -> None:
         warp = self.reference.warp
-        change = gate_transition(self._paused is not None, err, tol)
+        # the release hold's error is a resting load's, which does not settle further: it resumes
+        # at the tolerance itself (PX4 over the bridge: a box resting 4.7 cm off, within the 5 cm,
+        # kept the gate shut after one reading of 5.07 cm)
+        fraction = 1.0 if phase.name == "release" else GATE_RESUME_FRACTION
+        change = gate_transition(self._paused is not None, err, tol, fraction)
         if self._paused is None:
             if change == GATE_PAUSES:
                 warp.set_target(t, 0.0)

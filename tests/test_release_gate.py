@@ -90,6 +90,36 @@ def _phases(events: list[MissionEvent]) -> list[str]:
     return [e.phase for e in events if isinstance(e.payload, PhaseStarted) and e.phase is not None]
 
 
+def test_a_load_back_within_the_tolerance_is_released_without_the_tracking_gates_margin() -> None:
+    """A reading of 5.5 cm beyond the 5 cm tolerance pauses the hold; the load then resting at
+    4.7 cm, inside the tolerance but outside a tracking gate's resume margin (90 %: 4.5 cm),
+    resumes it at once and is released there."""
+    events: list[MissionEvent] = []
+    mission = load_example("pick-and-place")
+    ex = MissionExecutor(mission, mission_controller(mission), 0.0, events.append)
+    dt = 1.0 / mission.control.rate_hz
+    t, hold_start = 0.0, None
+    while t < 200.0 and not ex.progress.finished:
+        ref = ex.reference.sample(t)
+        offset = 0.0
+        if ex.reference.phase.name == "release":
+            hold_start = t if hold_start is None else hold_start
+            offset = 0.055 if t - hold_start < 0.2 else 0.047
+        pos = add(ref.quad_pos[0], (0.0, offset, 0.0))
+        action = ex.update(t, rest_state(pos, ref.link_dir[0], mission.vehicle.link_length), (0.0, 0.0, 0.0))
+        if action is not None:
+            ex.action_finished(t, ActionOutcome(action, True))
+        t += dt
+    assert hold_start is not None
+    pauses = [e for e in events if isinstance(e.payload, GatePaused) and e.phase == "release"]
+    resumes = [e for e in events if isinstance(e.payload, GateResumed) and e.phase == "release"]
+    assert len(pauses) == 1 and len(resumes) == 1
+    assert resumes[0].t == pytest.approx(hold_start + 0.2, abs=2 * dt)
+    assert "place_lift" not in _phases(events)
+    released = [e.payload for e in events if isinstance(e.payload, Released)]
+    assert released[0].placement_error_m == pytest.approx(0.047, abs=0.002)
+
+
 def test_a_load_resting_outside_the_tolerance_is_lifted_and_placed_again() -> None:
     resets: list[tuple[str, Vec3]] = []
     events = _fly_release([0.06, 0.0], resets)
