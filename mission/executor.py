@@ -726,8 +726,9 @@ class MissionExecutor:
             return f"geofence: quadrotor at {_fmt(state.quad_pos)} left the box {_fmt(fence.min)}..{_fmt(fence.max)}"
         if breach == TIP_OUTSIDE_FENCE:
             tip_box = (fence.min[0], fence.min[1], floor)
-            return (f"geofence: link tip at {_fmt(state.load_pos)} left the box {_fmt(tip_box)}..{_fmt(fence.max)} "
-                    f"(the fence's, its floor {TIP_BELOW_GROUND_ALLOWANCE:g} m below the ground for the tip)")
+            why = "" if floor == fence.min[2] else (
+                f" (the fence's, its floor {TIP_BELOW_GROUND_ALLOWANCE:g} m below the ground for the tip)")
+            return f"geofence: link tip at {_fmt(state.load_pos)} left the box {_fmt(tip_box)}..{_fmt(fence.max)}{why}"
         if breach == POSITION_ERROR_TOO_LARGE:
             return f"position error {err:.3f} m exceeds safety.max_pos_err {limit:g} m"
         return None

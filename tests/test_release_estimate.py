@@ -16,7 +16,8 @@ from aeromanip.mission.events import MassSwitched
 from aeromanip.mission.executor import MissionExecutor, tip_fence_floor
 from aeromanip.mission.mission_file import load_example
 from aeromanip.mission.perturbations import nominal_truth, truth_simulator
-from aeromanip.mission.runner import MissionResult, run_mission
+from aeromanip.mission.runner import MissionResult, mission_controller, run_mission
+from aeromanip.vehicles.simulator import rest_state
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from strategies import fl
@@ -118,3 +119,20 @@ def test_the_tips_floor_is_below_a_fence_floor_at_the_ground_and_keeps_one_above
     assert tip_fence_floor(-0.2, 0.0) == -0.2
     assert tip_fence_floor(0.3, 0.0) == 0.3
     assert tip_fence_floor(1.0, 1.0) == pytest.approx(0.95)
+
+
+@pytest.mark.parametrize(("tip_z", "aborts"), [(-0.04, False), (-0.06, True)])
+def test_the_executor_lets_the_tip_rest_on_the_ground_and_aborts_below_the_allowance(tip_z: float,
+                                                                                    aborts: bool) -> None:
+    mission = load_example("pick-and-place")
+    ex = MissionExecutor(mission, mission_controller(mission), 0.0, lambda _e: None)
+    length = mission.vehicle.link_length
+    for k in range(5):
+        ref = ex.reference.sample(k * 0.005)
+        quad = (ref.quad_pos[0][0], ref.quad_pos[0][1], tip_z + length)
+        ex.update(k * 0.005, rest_state(quad, (0.0, 0.0, 1.0), length), (0.0, 0.0, 0.0))
+    assert ex.progress.aborted == aborts
+    if aborts:
+        assert ex.progress.reason is not None
+        assert "link tip at" in ex.progress.reason and "[-3.00, -3.00, -0.05]" in ex.progress.reason
+        assert "below the ground for the tip" in ex.progress.reason
