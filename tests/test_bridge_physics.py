@@ -20,7 +20,7 @@ from aeromanip.vehicles.bridge.sensors import IMU_GAZEBO_IRIS, ImuSynth, MocapPa
 from aeromanip.vehicles.bridge.thrust_curve import ThrustCurve, hover_fraction
 from aeromanip.vehicles.dynamics import load_preset
 from aeromanip.vehicles.mavlink.frames import euler_ned_frd, flu_to_frd
-from aeromanip.vehicles.simulator import PlantParams, SimulatedVehicle
+from aeromanip.vehicles.simulator import TIP_SUPPORT_STIFFNESS, PlantParams, SimulatedVehicle
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -258,3 +258,68 @@ def test_imu_noise_has_the_gazebo_iris_discrete_sigma() -> None:
     assert np.diff(gyro, axis=0).std() / math.sqrt(2) == pytest.approx(1.8665e-4 / math.sqrt(dt), rel=0.05)
     assert np.diff(accel, axis=0).std() / math.sqrt(2) == pytest.approx(1.86e-3 / math.sqrt(dt), rel=0.05)
     assert np.abs(accel.mean(axis=0) - (0.0, 0.0, -9.81)).max() < 1.0  # within a few turn-on sigmas
+
+
+def _over_the_box(tip_height: float) -> BridgePhysics:
+    """The pick-and-place physics in the air, the link tip ``tip_height`` [m] above the box's top
+    (its pad), level, at rest, motors still."""
+    mission = dataclasses.replace(load_mission(example_path("pick-and-place")), dynamics=IRIS)
+    box = mission.world.objects[0].position
+    length = mission.vehicle.link_length
+    tip = (box[0], box[1], box[2] + tip_height)
+    start = VehicleState((tip[0], tip[1], tip[2] + length), ZERO, tip, ZERO, attitude_from((0.0, 0.0, 1.0), 0.0))
+    sim = mission_simulator(mission, turbulence=False, initial=start)
+    sim.resting = False
+    return BridgePhysics(sim, ThrustCurve(0.65, 0.15, 0.95), GripperOutput(1700.0, 1300.0))
+
+
+def _hover_output(ph: BridgePhysics, fraction: float) -> float:
+    vehicle = ph.sim.plant.vehicle
+    return ph.curve.output_for(fraction * hover_fraction(vehicle.total_mass * vehicle.gravity, 4, ph.thrust_max))
+
+
+def test_a_tip_touching_a_surface_in_flight_is_borne_by_it_not_landed() -> None:
+    """With 90 % of the weight in thrust the gripper rests on the box: the surface carries the rest
+    (a few mm into its spring), the vehicle does not come to rest (no frozen attitude)."""
+    ph = _over_the_box(0.05)
+    out = _hover_output(ph, 0.9)
+    for _ in range(3000):
+        ph.step([out] * 4, H)
+        assert not ph.truth().resting
+    truth = ph.truth()
+    pad = ph.sim.world.objects[0].position[2]
+    depth = pad - truth.state.load_pos[2]
+    vehicle = ph.sim.plant.vehicle
+    weight = vehicle.total_mass * vehicle.gravity
+    # the spring carries what the thrust does not (the thrust is 90 % of the hover thrust)
+    assert depth == pytest.approx(0.1 * weight / TIP_SUPPORT_STIFFNESS, rel=0.15)
+    assert math.hypot(*truth.state.load_vel) < 1e-3
+
+
+def test_a_borne_tip_lets_the_vehicle_pivot_on_it() -> None:
+    """A rotor stronger than the others turns the vehicle while its tip rests on the box (the
+    firmware's attitude loop acts on a body that can turn, where a landed one is frozen); friction
+    keeps the tip nearly in place."""
+    ph = _over_the_box(0.05)
+    out = _hover_output(ph, 0.9)
+    for _ in range(1500):
+        ph.step([out] * 4, H)
+    tip0 = ph.truth().state.load_pos
+    for _ in range(300):
+        ph.step([_hover_output(ph, 0.97), out, out, out], H)
+    truth = ph.truth()
+    assert not truth.resting
+    tilt = math.degrees(math.acos(min(1.0, truth.state.attitude[2][2])))
+    assert tilt > 0.5  # a landed (resting) vehicle stays at exactly 0
+    assert math.dist(tip0[:2], truth.state.load_pos[:2]) < 0.02
+
+
+def test_a_tip_touching_down_with_little_thrust_lands() -> None:
+    ph = _over_the_box(0.05)
+    out = _hover_output(ph, 0.3)
+    for _ in range(2000):
+        ph.step([out] * 4, H)
+        if ph.truth().resting:
+            break
+    assert ph.truth().resting
+    assert ph.truth().state.load_pos[2] == pytest.approx(ph.sim.world.objects[0].position[2], abs=1e-12)

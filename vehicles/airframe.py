@@ -74,12 +74,31 @@ class RigidAirframe:
         return wrench_of(self._arms, self.motors.step_commands(thrust_commands))
 
     def step_field(self, s: list[float], thrust_commands: Sequence[float], disturbance: float, link_torque: Vec3,
-                   force: Vec3 | None) -> Rhs:
+                   force: Vec3 | None, tip_force: Vec3 | None = None) -> Rhs:
         """One physics step's inputs at once: advance the motors holding ``thrust_commands`` [N]
         (:meth:`step_motors`) and return the vector field (:meth:`rhs`) with their mean thrust plus
-        the thrust ``disturbance`` [N] along r and the held body torque (:meth:`held_torque`)."""
+        the thrust ``disturbance`` [N] along r and the held body torque (:meth:`held_torque`);
+        ``tip_force`` [N, world]: a force at the link tip (a surface supporting it; locked only),
+        which moves the centre of mass and turns the body (:meth:`tip_force_torque`)."""
         total, motor_torque = wrench_of(self._arms, self.motors.step_commands(thrust_commands))
-        return self.rhs(total + disturbance, self.held_torque(s, motor_torque, link_torque, force), link_torque, force)
+        torque = self.held_torque(s, motor_torque, link_torque, force)
+        if tip_force is not None:
+            ex, ey, _ = self.tip_force_torque(s, tip_force)
+            torque = (torque[0] + ex, torque[1] + ey, torque[2])
+            force = tip_force if force is None else (force[0] + tip_force[0], force[1] + tip_force[1],
+                                                     force[2] + tip_force[2])
+        return self.rhs(total + disturbance, torque, link_torque, force)
+
+    def tip_force_torque(self, s: Sequence[float], tip_force: Vec3) -> Vec3:
+        """The body torque [N m] about the centre of mass of ``tip_force`` [N, world] at the link
+        tip, ``L - cm_offset`` below the centre of mass on the body z axis (locked link), at the
+        plant state ``s`` (21 floats)."""
+        if not self.locked:
+            raise ValueError("joint: a force at the link tip needs a locked link")
+        v = self._vehicle
+        fx, fy, fz = tip_force
+        return torque_of_offset_force(-(v.link_length - v.cm_offset), (s[12] * fx + s[15] * fy + s[18] * fz,
+                                                                        s[13] * fx + s[16] * fy + s[19] * fz, 0.0))
 
     def pack(self, s: list[float]) -> list[float]:
         """The integrated state: the plant's 21 floats (or, locked, the body's 15) and omega."""

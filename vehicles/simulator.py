@@ -82,6 +82,16 @@ JOINTS = ("locked", "actuated")
 """The joint modes. ``locked``: the link is fixed along the thrust axis; quadrotor, link and load
 are one rigid body and the torque is ignored (the paper's experiments). ``actuated``: the link
 swings on the ball joint, driven by the joint torque (the paper's model and simulation)."""
+# A surface bearing a locked link's tip in flight (advance_motors, the bridge): normal stiffness
+# [N/m] and damping [N s/m] (5 mm and about critical damping under the shipped example's 17.6 N
+# and 1.8 kg), Coulomb friction coefficient, and the damping [N s/m] that regularises friction
+# below the slip speed. With less than TIP_REST_THRUST_FRACTION of the weight in vertical thrust
+# the tip's touch is a landing instead: the vehicle comes to rest (touch_down).
+TIP_SUPPORT_STIFFNESS = 3500.0
+TIP_SUPPORT_DAMPING = 160.0
+TIP_FRICTION = 0.6
+TIP_FRICTION_DAMPING = 100.0
+TIP_REST_THRUST_FRACTION = 0.5
 
 
 class SimulationDivergedError(RuntimeError):
@@ -788,8 +798,9 @@ class SimulatedVehicle:
                 self.resting = False
             v0x, v0y, v0z = s[9], s[10], s[11]
             force = self._force(t, list_to_state(s)) if self._force is not None else None
-            self._s = tuple(airframe.unpack(self._rk4(airframe.step_field(list(s), commands, b, ZERO, force), t,
-                                                      airframe.pack(list(s)), h)))
+            support = self._tip_support(s)
+            self._s = tuple(airframe.unpack(self._rk4(airframe.step_field(list(s), commands, b, ZERO, force, support),
+                                                      t, airframe.pack(list(s)), h)))
             self._tick()
             self._finish_step()
             self.touch_down()
@@ -807,13 +818,44 @@ class SimulatedVehicle:
         s = self._s
         return (s[18] * gravity, s[19] * gravity, s[20] * gravity)
 
+    def _tip_support(self, s: State) -> Vec3 | None:
+        """The surface's force [N, world] on a locked link's tip below the surface under it (None
+        above it, or with an actuated joint): a normal force, a stiff damped spring that never
+        pulls (TIP_SUPPORT_STIFFNESS, TIP_SUPPORT_DAMPING: 5 mm under the whole weight of the
+        shipped example), and Coulomb friction (TIP_FRICTION, regularised below a slip speed by
+        TIP_FRICTION_DAMPING) against the tip's horizontal velocity. Held over a physics step, like
+        the gusts."""
+        if self.joint != "locked":
+            return None
+        depth = surface_height(self.world, s[0], s[1]) - s[2]
+        if depth <= 0.0:
+            return None
+        normal = max(0.0, TIP_SUPPORT_STIFFNESS * depth - TIP_SUPPORT_DAMPING * s[5])
+        speed = math.hypot(s[3], s[4])
+        if speed == 0.0 or normal == 0.0:
+            return (0.0, 0.0, normal)
+        grip = min(TIP_FRICTION_DAMPING * speed, TIP_FRICTION * normal) / speed
+        return (-grip * s[3], -grip * s[4], normal)
+
+    def _tip_supported(self) -> bool:
+        """Whether a link tip touching a surface is borne by it while the vehicle flies (a locked
+        link with at least TIP_REST_THRUST_FRACTION of the weight in vertical thrust: the gripper
+        resting on a box, the vehicle free to pivot and slide, :meth:`_tip_support`), rather than
+        landing on it (:meth:`touch_down`)."""
+        if self.joint != "locked" or self._airframe is None:
+            return False
+        veh = self._plant.vehicle
+        vertical = sum(self._airframe.motors.thrusts) * self._s[20]
+        return vertical >= TIP_REST_THRUST_FRACTION * veh.total_mass * veh.gravity
+
     def touch_down(self) -> bool:
         """Ground contact of :meth:`advance_motors`: when the quadrotor, moving down, reaches the
-        launch stand (within its radius) or the link tip reaches the pad or ground under it, the
-        vehicle comes to rest on it: raised onto the surface as it is (its attitude does not jump,
-        which an IMU could not follow), its velocities and body rate zero (an impact, which the
-        accelerometer measures; the speed at contact is kept in :attr:`touchdowns`). True when it
-        touched down in this step."""
+        launch stand (within its radius), or the link tip reaches the pad or ground under it with
+        less than TIP_REST_THRUST_FRACTION of the weight in thrust (a landing; with more, the
+        surface bears the tip, :meth:`_tip_support`), the vehicle comes to rest on it: raised onto
+        the surface as it is (its attitude does not jump, which an IMU could not follow), its
+        velocities and body rate zero (an impact, which the accelerometer measures; the speed at
+        contact is kept in :attr:`touchdowns`). True when it touched down in this step."""
         s = self._s
         if self.resting or s[11] > 0.0:
             return False
@@ -823,7 +865,7 @@ class SimulatedVehicle:
                 and s[8] <= stand[2]):
             lift = stand[2] - s[8]
         surface = surface_height(self.world, s[0], s[1])
-        if s[2] <= surface:
+        if s[2] <= surface and not self._tip_supported():
             lift = max(lift, surface - s[2])
         if lift == -math.inf:
             return False
