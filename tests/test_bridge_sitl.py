@@ -110,6 +110,9 @@ def test_the_firmware_reads_our_imu_and_attitude_and_stands_at_home(firmware: tu
     mission = mission_with(home_heading=heading)
     with flying(autopilot, build, mission, speed=FAST) as (session, pilot, _):
         wait_estimate(session, pilot)
+        # from here: the settled estimate. Its alignment transient before this depends on the host's
+        # pace (a CI run under load: PX4's attitude error over the whole session 4.5 deg rms)
+        session.errors = ErrorStats()
         imu_kind = "RAW_IMU" if autopilot == "ardupilot" else "HIGHRES_IMU"
         pilot.stream(getattr(mavlink, f"MAVLINK_MSG_ID_{imu_kind}"), 20.0)
         start = session.physics.time
@@ -128,7 +131,11 @@ def test_the_firmware_reads_our_imu_and_attitude_and_stands_at_home(firmware: tu
     assert att.yaw == pytest.approx(heading_enu_to_yaw_ned(heading), abs=math.radians(1.0))  # 55 deg
     assert local == pytest.approx(enu_to_ned(mission.world.home), abs=0.02)
     errors = session.errors.summary()
-    assert errors["position_norm_m"]["rms"] < 0.01 and errors["attitude_rad"]["rms"] < tilt
+    assert errors["samples"] > 50
+    # the estimate against the truth over those 5 s: PX4's 2.57 deg rms on an idle host; 4.5 deg in a
+    # CI run with the other tests beside it (the whole session then): a frame or sign error is tens
+    rms_tilt = math.radians(1.0 if autopilot == "ardupilot" else 6.0)
+    assert errors["position_norm_m"]["rms"] < 0.01 and errors["attitude_rad"]["rms"] < rms_tilt
 
 
 @pytest.mark.sitl_long
