@@ -99,6 +99,12 @@ MISSION_OVERRUN_LIMIT = 300.0
 # resting on it reads a little below it (the estimate's error, the contact's give: -0.03 m on PX4
 # SIH over the bridge), so a fence floor at the ground is, for the tip, the ground less this.
 TIP_BELOW_GROUND_ALLOWANCE = 0.05
+PHASE_NAMES = frozenset({
+    "liftoff", "takeoff", "goto_pick", "hover", "descend_pick", "grasp", "grasp_wait", "lift_check", "retry_ascend",
+    "recompute_cm", "ascend", "transport", "descend_place", "release", "place_lift", "return_home", "land",
+    "abort_hold", "abort_land",
+})
+"""Every phase name the executor's script can start (the ``phase`` of its events)."""
 
 
 # -- the per-tick checks, on floats and tuples (the compiled path calls these same functions) --

@@ -8,7 +8,8 @@ The pieces:
   Vehicle protocol, non-blocking actions the loop starts and polls); the loop's stop check is
   :class:`vehicles.mavlink.failsafe.FailsafeMonitor`, whose trip this module turns into a
   :class:`mission.events.FailsafeFired` event.
-- :class:`MavlinkRun`: how to fly (backend, link, rate, whether to configure and arm), typed;
+- :class:`MavlinkRun`: how to fly (backend, link, rate, whether to configure and arm, a fault to
+  inject for a failsafe dry run: :class:`InjectedFault`), typed;
   :func:`fly_mission`: the whole sequence, reporting through an event sink (the mission's events
   and :class:`mission.events.Notice` lines); ``mission/app`` calls it from the ``run`` options.
 """
@@ -23,15 +24,15 @@ from typing import Any, Literal, Protocol
 from aeromanip.controller.types import Command, VehicleState
 from aeromanip.controller.vec3 import ZERO
 from aeromanip.mission.errors import UserError
-from aeromanip.mission.events import EventSink, FailsafeFired, Landed, MissionEvent, Notice
-from aeromanip.mission.executor import tip_fence_floor
+from aeromanip.mission.events import EventSink, FailsafeFired, Landed, MissionEvent, Notice, PhaseStarted
+from aeromanip.mission.executor import PHASE_NAMES, tip_fence_floor
 from aeromanip.mission.fast_compile import numba_available
 from aeromanip.mission.loop import LoopHooks, TickRecorder
 from aeromanip.mission.mission_model import Mission
 from aeromanip.mission.runner import confirms_by_lifting, mission_compensation, run_mission, warm_fast_path
 from aeromanip.vehicles.mavlink.autopilot import AutopilotName
 from aeromanip.vehicles.mavlink.backend import MavlinkBackend, MavlinkConfig, SafeAction, VehicleError
-from aeromanip.vehicles.mavlink.failsafe import FailsafeLimits, FailsafeMonitor, FailsafeTrip
+from aeromanip.vehicles.mavlink.failsafe import FailsafeCause, FailsafeLimits, FailsafeMonitor, FailsafeTrip
 from aeromanip.vehicles.mavlink.link import LinkError, link_load, parse_url
 from aeromanip.vehicles.mavlink.mavsdk_backend import SIGNING_REFUSED, MavsdkVehicle
 from aeromanip.vehicles.mavlink.mission_vehicle import MissionVehicle
@@ -55,6 +56,34 @@ FAILSAFE_LANDING_WAIT_S = 45.0
 
 RunError = UserError  # a refusal before or during the connection: one line, exit code 2
 BackendName = Literal["mavlink", "mavsdk"]
+FAULT_KINDS = ("gcs-heartbeat-loss",)
+"""The faults ``run --inject-fault`` knows: ``gcs-heartbeat-loss``, our ground-station heartbeats
+stop while the setpoints, commands and telemetry go on (ArduCopter: FS_GCS_ENABLE after
+FS_GCS_TIMEOUT; PX4: NAV_DLL_ACT after COM_DL_LOSS_T)."""
+
+
+@dataclass(frozen=True)
+class InjectedFault:
+    """A fault the runner injects on its own side of the link, for a failsafe dry run: ``kind``
+    (one of FAULT_KINDS) at the start of the first phase named ``phase`` (one of the executor's
+    PHASE_NAMES). Invalid values raise ValueError naming the allowed ones."""
+
+    kind: str
+    phase: str
+
+    def __post_init__(self) -> None:
+        if self.kind not in FAULT_KINDS:
+            raise ValueError(f"--inject-fault: unknown fault {self.kind!r} (known: {', '.join(FAULT_KINDS)})")
+        if self.phase not in PHASE_NAMES:
+            raise ValueError(f"--inject-fault: unknown phase {self.phase!r} (known: {', '.join(sorted(PHASE_NAMES))})")
+
+    @classmethod
+    def parse(cls, text: str) -> InjectedFault:
+        """``KIND@PHASE``, e.g. ``gcs-heartbeat-loss@transport``."""
+        kind, at, phase = text.partition("@")
+        if not at:
+            raise ValueError(f"--inject-fault: expected KIND@PHASE (e.g. gcs-heartbeat-loss@transport), got {text!r}")
+        return cls(kind.strip(), phase.strip())
 
 
 @dataclass(frozen=True)
@@ -65,7 +94,8 @@ class MavlinkRun:
     (``vehicles.mavlink.link.parse_url``); rate_hz: control rate [Hz]; autopilot: the expected
     autopilot (None: from the heartbeat); signing_key: 32-byte MAVLink 2 key (pymavlink only);
     arm: arm and fly (without it only the pre-flight checks run); configure: set the parameters
-    the pre-flight checks ask for. Invalid values raise ValueError (LinkError for the URL).
+    the pre-flight checks ask for; inject_fault: a fault to inject in flight (pymavlink only).
+    Invalid values raise ValueError (LinkError for the URL).
     """
 
     backend: BackendName
@@ -75,6 +105,7 @@ class MavlinkRun:
     signing_key: bytes | None = None
     arm: bool = False
     configure: bool = False
+    inject_fault: InjectedFault | None = None
 
     def __post_init__(self) -> None:
         if self.backend not in ("mavlink", "mavsdk"):
@@ -105,13 +136,16 @@ def preflight_limits(mission: Mission) -> PreflightLimits:
                            home_heading=mission.world.home_heading, ground_z=mission.world.ground_z)
 
 
-def refusal(mission: Mission, backend: str, signed: bool) -> str | None:
+def refusal(mission: Mission, backend: str, signed: bool, fault: InjectedFault | None = None) -> str | None:
     """Why this mission cannot fly over this backend (one line), or None."""
     if not mission.vehicle.locked:
         return (f"{mission.source}: vehicle.joint is {mission.vehicle.joint}: over MAVLink the joint must be locked "
                 "(no standard MAVLink message carries a joint torque at the control rate)")
     if backend == "mavsdk" and signed:
         return SIGNING_REFUSED
+    if backend == "mavsdk" and fault is not None:
+        return (f"--inject-fault {fault.kind}: MAVSDK sends its own heartbeats from inside its library and cannot "
+                "stop them; use --backend mavlink")
     return None
 
 
@@ -133,8 +167,9 @@ def failsafe_event(trip: FailsafeTrip) -> FailsafeFired:
 # -- the run -------------------------------------------------------------------------------------
 def _watch_failsafe_landing(vehicle: MissionVehicle, notice: Callable[[str, str], None],
                             on_event: Callable[[MissionEvent], None]) -> bool:
-    """After a failsafe's land command: wait for the autopilot's disarm (True), reporting it as the
-    mission's ``landed`` event, or give up after FAILSAFE_LANDING_WAIT_S (False)."""
+    """After a failsafe's land command or the autopilot's own failsafe landing: wait for the
+    autopilot's disarm (True), reporting it as the mission's ``landed`` event, or give up after
+    FAILSAFE_LANDING_WAIT_S (False)."""
     notice("failsafe: the autopilot is landing; waiting for its disarm (Ctrl-C stops waiting)", "warning")
     try:
         waited = vehicle.await_autopilot_landing(FAILSAFE_LANDING_WAIT_S)
@@ -143,7 +178,7 @@ def _watch_failsafe_landing(vehicle: MissionVehicle, notice: Callable[[str, str]
     if waited is None:
         notice("failsafe: the vehicle did not report disarmed; it stays with the autopilot", "error")
         return False
-    notice(f"failsafe: landed and disarmed {waited:.1f} s after the land command", "info")
+    notice(f"failsafe: landed and disarmed (watched for {waited:.1f} s)", "info")
     on_event(MissionEvent(vehicle.time, None, None, Landed()))
     return True
 
@@ -177,7 +212,7 @@ def fly_mission(mission: Mission, run: MavlinkRun, events: EventSink,
     def notice(message: str, level: str = "info") -> None:
         events(MissionEvent(0.0, None, None, Notice(level, message)))
 
-    why = refusal(mission, run.backend, run.signing_key is not None)
+    why = refusal(mission, run.backend, run.signing_key is not None, run.inject_fault)
     if why is not None:
         raise RunError(why)
     rate = run.rate_hz
@@ -235,10 +270,19 @@ def fly_mission(mission: Mission, run: MavlinkRun, events: EventSink,
                     "grasp_confirmation": "lift" if lift_check else mission.profile.grasp_confirmation}  # fmt: skip
         log = open_log(settings)
 
+        pending_fault = [run.inject_fault] if run.inject_fault is not None else []
+
         def on_event(event: MissionEvent) -> None:
             events(event)
             if log is not None:
                 log.on_event(event)
+            if pending_fault and isinstance(event.payload, PhaseStarted) and event.phase == pending_fault[0].phase:
+                on_event(MissionEvent(event.t, event.phase, event.task, Notice("warning", inject(pending_fault.pop()))))
+
+        def inject(fault: InjectedFault) -> str:
+            backend.stop_heartbeats()
+            return (f"fault injected: {fault.kind} at the start of {fault.phase}: our heartbeats stopped, setpoints "
+                    "and commands go on")
 
         monitor = FailsafeMonitor(vehicle, failsafe_limits(mission, stall_s))
 
@@ -282,7 +326,8 @@ def fly_mission(mission: Mission, run: MavlinkRun, events: EventSink,
             notice(f"end of the run in the air: {backend.failsafe(safe_action)}", "warning")
         summary = dict(result.summary)
         trip = monitor.tripped
-        if trip is not None and trip.action is SafeAction.LAND and not summary.get("landed"):
+        autopilot_lands = trip is not None and trip.cause is FailsafeCause.AUTOPILOT
+        if trip is not None and (trip.action is SafeAction.LAND or autopilot_lands) and not summary.get("landed"):
             summary["landed"] = _watch_failsafe_landing(vehicle, notice, on_event)
         summary["seed"] = None
         figures = vehicle.loop_figures()

@@ -122,7 +122,15 @@ def test_stale_state_trips_with_its_age(sim, connect) -> None:
     assert isinstance(age, float) and age > 0.25
 
 
-def test_a_pilot_takeover_stops_the_stream_and_commands_nothing(sim, connect) -> None:
+@pytest.mark.parametrize(("mode_number", "mode", "cause"), [(5, "LOITER", FailsafeCause.TAKEOVER),
+                                                          (9, "LAND", FailsafeCause.AUTOPILOT),
+                                                          (6, "RTL", FailsafeCause.AUTOPILOT)])
+def test_a_mode_change_from_outside_stops_the_stream_and_commands_nothing(
+    sim, connect, mode_number: int, mode: str, cause: FailsafeCause
+) -> None:
+    """Another mode than the commanded one: a pilot's (LOITER) is a take-over; one of the modes the
+    autopilot's own failsafes land in (LAND, RTL) is the autopilot's failsafe. Either way the stream
+    stops and nothing is commanded after it."""
     srv, port = sim("ardupilot")
     v = MissionVehicle(connect(port))
     v.backend.enter_control_mode(Command(0.0, (0.0, 0.0, 0.0)))
@@ -131,16 +139,16 @@ def test_a_pilot_takeover_stops_the_stream_and_commands_nothing(sim, connect) ->
     assert monitor.check(v.state()) is None
     pilot = MavlinkLink(f"udpout:127.0.0.1:{port}", system_id=254)
     try:
-        pilot.send(pilot.mav.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 5, 0, 0, 0, 0, 0))
+        pilot.send(pilot.mav.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, mode_number, 0, 0, 0, 0, 0))
         assert wait_for(lambda: v.backend.health().takeover is not None, 2.0)
     finally:
         pilot.close()
     trip = monitor.check(v.state())
-    assert trip is not None and trip.cause is FailsafeCause.TAKEOVER and trip.action is None
-    assert "LOITER" in trip.reason and dict(trip.details)["mode"] == "LOITER"
+    assert trip is not None and trip.cause is cause and trip.action is None
+    assert mode in trip.reason and dict(trip.details)["mode"] == mode
     assert not v.backend.streaming
     time.sleep(0.2)
-    assert srv.mode == "LOITER"  # nothing commanded after the pilot's mode
+    assert srv.mode == mode  # nothing commanded after the mode change
 
 
 @pytest.mark.slow

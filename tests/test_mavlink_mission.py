@@ -80,6 +80,21 @@ def test_mavsdk_refuses_a_signing_key(capsys) -> None:
     assert "cannot sign" in one_line_error(err)
 
 
+@pytest.mark.parametrize(("backend", "fault", "expected"), [
+    ("mavsdk", "gcs-heartbeat-loss@transport", "MAVSDK sends its own heartbeats"),
+    ("sim", "gcs-heartbeat-loss@transport", "the built-in simulator has none"),
+    ("mavlink", "gcs-heartbeat-loss", "expected KIND@PHASE"),
+    ("mavlink", "battery-fire@transport", "unknown fault 'battery-fire' (known: gcs-heartbeat-loss)"),
+    ("mavlink", "gcs-heartbeat-loss@cruise", "unknown phase 'cruise' (known: abort_hold,"),
+])
+def test_a_fault_that_cannot_be_injected_is_a_one_line_error(capsys, backend: str, fault: str, expected: str) -> None:
+    connect = [] if backend == "sim" else ["--connect", "udpout:127.0.0.1:9"]
+    code = main(["run", "--example", "pick-and-place", "--backend", backend, *connect, "--inject-fault", fault,
+                 "--arm", "--no-log"])  # fmt: skip
+    assert code == 2
+    assert expected in one_line_error(capsys.readouterr().err)
+
+
 def test_no_vehicle_is_a_one_line_error(capsys) -> None:
     code = main(["run", "--example", "pick-and-place", "--backend", "mavlink", "--connect",
                  f"udpout:127.0.0.1:{free_port()}", "--no-log"])  # fmt: skip
@@ -227,6 +242,45 @@ def test_killing_the_runner_mid_flight_hands_over_to_the_autopilot_timeout(
     if autopilot == "px4":
         assert any("AUTO_LAND" in d for d in modes)  # COM_OBL_RC_ACT = 4: land
     assert not any(kind == "crash" for _, kind, _ in sv.events())
+
+
+@pytest.mark.slow
+def test_a_lost_gcs_heartbeat_alone_is_the_autopilots_failsafe_and_the_runner_watches_it_land(
+    procs, tmp_path: Path
+) -> None:
+    """``--inject-fault gcs-heartbeat-loss@goto_pick``: the runner's heartbeats stop, its setpoints
+    do not; the sim vehicle's GCS failsafe (FS_GCS_TIMEOUT 5 s of vehicle time) switches to LAND; the
+    runner reads that as the autopilot's failsafe (not a pilot's take-over), stops streaming,
+    commands nothing and watches the landing to the disarm."""
+    mission = short_mission(tmp_path)
+    sv, port = sim_vehicle(procs, "ardupilot", mission)
+    log = tmp_path / "hb.mcap"
+    run = procs(["run", str(mission), *connect_args("mavlink", port), "--arm", "--log", str(log),
+                 "--inject-fault", "gcs-heartbeat-loss@goto_pick"])  # fmt: skip
+    assert run.wait(120.0) == 1, run.out
+    events = sv.events()
+    t_fired = next(t for t, kind, _ in events if kind == "gcs_failsafe")
+    assert not any(kind == "setpoint_timeout" for _, kind, _ in events)  # the stream went on to the end
+    assert any(kind == "mode" and "-> LAND" in d for t, kind, d in events if t >= t_fired)
+    assert not any(kind == "mode" and "(commanded)" in d for t, kind, d in events if t > t_fired)
+    with LogReader(log) as r:
+        records = list(r.records("/mission/events"))
+        summary = r.summary
+    injected = next(e for e in records if e["kind"] == "notice" and "fault injected" in e["data"]["message"])
+    fired = [e for e in records if e["kind"] == "failsafe"]
+    assert injected["phase"] == "goto_pick"
+    assert len(fired) == 1 and fired[0]["data"]["cause"] == "autopilot_failsafe"
+    assert fired[0]["data"]["action"] == "none"
+    assert fired[0]["data"]["mode"] == "LAND" and "GCS heartbeat lost" in fired[0]["data"]["reason"]
+    # the autopilot's timeout, counted from the last heartbeat (up to 1 s before the injection;
+    # heartbeats go at 1 Hz of host time, 4 s of vehicle time here), then one state update
+    waited = fired[0]["t"] - injected["t"]
+    assert 5.0 - SPEED * 1.0 - 0.1 <= waited <= 5.0 + 0.5, waited
+    assert summary is not None and summary["outcome"] == "aborted" and summary["landed"] is True
+    assert summary["link"]["failsafe"]["cause"] == "autopilot_failsafe"
+    kinds = [e["kind"] for e in records]
+    assert kinds.index("landed") > kinds.index("failsafe")
+    assert sv.wait_line(r"disarmed: landed", 30.0, stream="err") is not None, sv.err
 
 
 @pytest.mark.slow

@@ -48,6 +48,8 @@ AIRBORNE_LINE = r"goto_pick"
 """The runner's progress line once the take-off phase is over (the vehicle at cruise altitude)."""
 CRUISE_SPEED_M_S = 0.5
 """The short mission's profile.cruise_speed."""
+FS_GCS_TIMEOUT_S = 5.0
+"""ArduPilot's stock FS_GCS_TIMEOUT [s of vehicle time]: the GCS failsafe's wait for a heartbeat."""
 GUID_TIMEOUT_S = 3.0
 """ArduPilot's stock GUID_TIMEOUT [s of vehicle time]: after it, GUIDED stops following setpoints."""
 
@@ -151,12 +153,12 @@ def mission_where_it_stands(gcs: GroundStation, tmp_path: Path, profile: dict[st
     return path
 
 
-def start_flight(procs: Callable[[list[str]], Proc], fw: FirmwareProcess, gcs: GroundStation,
-                 tmp_path: Path, profile: dict[str, Any] | None = None) -> Proc:  # fmt: skip
+def start_flight(procs: Callable[[list[str]], Proc], fw: FirmwareProcess, gcs: GroundStation, tmp_path: Path,
+                 profile: dict[str, Any] | None = None, extra: tuple[str, ...] = ()) -> Proc:  # fmt: skip
     mission = mission_where_it_stands(gcs, tmp_path, profile)
     files = ["--json", str(tmp_path / "summary.json"), "--log", str(tmp_path / "flight.mcap")]
     run = procs(["run", str(mission), "--backend", "mavlink", "--connect", fw.mavlink_url, "--configure", "--arm",
-                 "--rate", "50", *files])  # fmt: skip
+                 "--rate", "50", *files, *extra])  # fmt: skip
     assert run.wait_line(AIRBORNE_LINE, 120.0) is not None, (run.out, run.err)
     return run
 
@@ -233,6 +235,34 @@ def test_pilot_take_over_leaves_the_vehicle_to_the_pilot(
     assert gcs.pump(3.0, lambda: gcs.mode == ARDUCOPTER_MODES["BRAKE"]), gcs.mode  # still the pilot's mode
     gcs.set_mode("LAND")
     assert gcs.wait_disarmed(60.0), "the pilot's landing did not end disarmed"
+
+
+def test_the_ground_stations_heartbeat_lost_alone_is_arducopters_gcs_failsafe_and_it_lands(
+    ardupilot_2x: FirmwareProcess, gcs: GroundStation, procs: Callable[[list[str]], Proc], tmp_path: Path
+) -> None:
+    """The runner's heartbeats stop at the start of goto_pick while its setpoints go on (the
+    runner's fault injection). ArduCopter counts only the heartbeats of SYSID_MYGCS as the ground
+    station's (a setpoint does not reset its GCS failsafe): after FS_GCS_TIMEOUT it lands
+    (FS_GCS_ENABLE 5, set by --configure). The runner reads the switch to LAND as the autopilot's
+    failsafe, stops streaming, commands nothing and watches the landing to the disarm."""
+    run = start_flight(procs, ardupilot_2x, gcs, tmp_path, extra=("--inject-fault", "gcs-heartbeat-loss@goto_pick"))
+    code, s = finished(run, tmp_path)
+    assert code == 1 and s["outcome"] == "aborted", s
+    fired = s["link"]["failsafe"]
+    assert fired["cause"] == "autopilot_failsafe" and fired["action"] == "none" and fired["mode"] == "LAND", fired
+    assert s["landed"] is True, (s, run.out)
+    assert gcs.pump(5.0, lambda: gcs.armed is False), "the runner said landed, the autopilot is still armed"
+    with LogReader(tmp_path / "flight.mcap") as r:
+        records = list(r.records("/mission/events"))
+    injected = next(e for e in records if e["kind"] == "notice" and "fault injected" in e["data"]["message"])
+    trip = next(e for e in records if e["kind"] == "failsafe")
+    # FS_GCS_TIMEOUT (5 s of vehicle time) from the last heartbeat, sent up to 1 s of host time
+    # (SPEEDUP s of vehicle time) before the injection
+    waited = trip["t"] - injected["t"]
+    assert FS_GCS_TIMEOUT_S - SPEEDUP - 0.2 <= waited <= FS_GCS_TIMEOUT_S + 1.0, (waited, run.out)
+    # the stream ran to the failsafe: no loop stall, no stale state, and ArduPilot never fell back
+    # on its setpoint timeout (GUID_TIMEOUT) before it
+    assert s["link"]["late_tick_fraction"] < 0.05, s["link"]
 
 
 def test_low_battery_lands(

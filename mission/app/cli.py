@@ -191,6 +191,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     sweep_run = sweep_run_setup(args, mission, path)
     log_path = None if args.no_log else (Path(args.log) if args.log else default_log_path(mission.name))
     live = _live_view(args, mission)
+    if args.inject_fault is not None and args.backend == "sim":
+        raise UserError("--inject-fault: injects a fault into the MAVLink link; the built-in simulator has none (fly "
+                        "against 'aeromanip sim-vehicle' or SITL with --backend mavlink)")
     if args.backend != "sim":
         return _run_mavlink(args, mission, path, log_path, live)
     seed = args.seed if args.seed is not None else mission.simulator.seed

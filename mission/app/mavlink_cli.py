@@ -16,7 +16,7 @@ from typing import Any
 
 from aeromanip.mission.app.arguments import positive_float
 from aeromanip.mission.errors import UserError
-from aeromanip.mission.mavlink_run import MavlinkRun
+from aeromanip.mission.mavlink_run import InjectedFault, MavlinkRun
 from aeromanip.mission.mission_model import Mission
 from aeromanip.mission.sim_setup import mission_simulator
 from aeromanip.vehicles.simulator import SimulatedVehicle
@@ -148,6 +148,10 @@ def add_mavlink_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--signing-key", metavar="KEY", help="MAVLink 2 signing key (pymavlink backend only)")
     g.add_argument("--arm", action="store_true", help="arm the vehicle (never done without this flag)")
     g.add_argument("--configure", action="store_true", help="set the autopilot parameters the checks ask for")
+    g.add_argument("--inject-fault", metavar="KIND@PHASE",
+                   help="failsafe dry run: inject a fault at the start of a phase; gcs-heartbeat-loss stops our "
+                   "ground-station heartbeats while the setpoints go on (pymavlink only), e.g. "
+                   "gcs-heartbeat-loss@transport")
 
 
 def mavlink_run_from_args(args: argparse.Namespace) -> MavlinkRun:
@@ -159,8 +163,10 @@ def mavlink_run_from_args(args: argparse.Namespace) -> MavlinkRun:
         raise UserError("--connect: required with a MAVLink backend")
     try:
         key = parse_signing_key(args.signing_key) if args.signing_key is not None else None
+        fault = InjectedFault.parse(args.inject_fault) if args.inject_fault is not None else None
         return MavlinkRun(backend=args.backend, url=args.connect, rate_hz=float(args.rate), autopilot=args.autopilot,
-                          signing_key=key, arm=bool(args.arm), configure=bool(args.configure))  # fmt: skip
+                          signing_key=key, arm=bool(args.arm), configure=bool(args.configure),
+                          inject_fault=fault)  # fmt: skip
     except (LinkError, ValueError) as exc:
         raise UserError(str(exc)) from None
 

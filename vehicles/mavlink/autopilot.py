@@ -166,7 +166,10 @@ class AutopilotProfile:
     """How one autopilot flies a body-rate + thrust stream.
 
     control_modes: modes in which SET_ATTITUDE_TARGET is obeyed; control_mode: the one the backend
-    selects; hold_mode / land_mode: the failsafe actions; hover_param: the hover-thrust
+    selects; hold_mode / land_mode: the failsafe actions; failsafe_modes: the modes the autopilot's
+    own failsafes switch to that end on the ground (ArduCopter's FS_GCS_ENABLE / FS_OPTIONS actions
+    land, RTL, SmartRTL; PX4's NAV_DLL_ACT / COM_OBL_RC_ACT land and return): a switch to one of them
+    is the autopilot landing the vehicle, not a pilot taking it over; hover_param: the hover-thrust
     calibration; timeout_param: setpoint-loss timeout [s]; stream_before_mode_s: how long the
     stream must already run before the control mode is accepted; gripper_texts: the STATUSTEXT
     with which the autopilot reports that its gripper has grabbed / released (None: it reports
@@ -182,6 +185,7 @@ class AutopilotProfile:
     control_mode: str
     hold_mode: str
     land_mode: str
+    failsafe_modes: tuple[str, ...]
     hover_param: str
     timeout_param: str
     stream_before_mode_s: float
@@ -215,6 +219,7 @@ ARDUPILOT = AutopilotProfile(
     control_mode="GUIDED_NOGPS",
     hold_mode="LOITER",
     land_mode="LAND",
+    failsafe_modes=("LAND", "RTL", "SMART_RTL"),
     hover_param="MOT_THST_HOVER",
     timeout_param="GUID_TIMEOUT",
     stream_before_mode_s=0.0,
@@ -244,6 +249,7 @@ PX4 = AutopilotProfile(
     control_mode="OFFBOARD",
     hold_mode="AUTO_LOITER",
     land_mode="AUTO_LAND",
+    failsafe_modes=("AUTO_LAND", "AUTO_RTL"),
     hover_param="MPC_THR_HOVER",
     timeout_param="COM_OF_LOSS_T",
     stream_before_mode_s=1.0,

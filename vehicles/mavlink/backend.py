@@ -253,6 +253,12 @@ class MavlinkBackend(abc.ABC):
     def _rejected_signatures(self) -> int:
         return 0
 
+    def stop_heartbeats(self) -> None:
+        """Fault injection: stop our ground-station heartbeats while setpoints, commands and the
+        telemetry keep flowing (the autopilot's GCS failsafe then fires on its own timeout).
+        Raises :class:`VehicleError` where the transport sends its own heartbeats."""
+        raise VehicleError(f"{type(self).__name__}: this transport cannot stop its heartbeats")
+
     def close(self) -> None:
         """Stop the watchdog and the transport (idempotent)."""
         self._stop.set()
@@ -479,6 +485,11 @@ class MavlinkBackend(abc.ABC):
     def last_statustext(self) -> str:
         with self._cv:
             return self._texts[-1].value if self._texts else ""
+
+    def statustexts_since(self, host: float) -> list[str]:
+        """The STATUSTEXTs the vehicle sent at or after host time ``host``, oldest first."""
+        with self._cv:
+            return [t.value for t in self._texts if t.host >= host]
 
     # -- setpoints -----------------------------------------------------------------------------
     def apply(self, command: Command) -> None:

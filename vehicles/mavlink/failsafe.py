@@ -1,8 +1,10 @@
 """The per-tick failsafe monitor of a MAVLink flight.
 
 :meth:`FailsafeMonitor.check` runs at every control tick, in this order: Ctrl-C
-(:meth:`FailsafeMonitor.interrupt`), the backend's watchdog, a pilot take-over (the vehicle left
-the commanded mode), a stale state, a stalled loop (host time between two checks), the
+(:meth:`FailsafeMonitor.interrupt`), the backend's watchdog, the autopilot's own failsafe (the
+vehicle switched to one of its landing or return modes, e.g. ArduCopter's LAND on a lost
+ground-station heartbeat), a pilot take-over (the vehicle left the commanded mode for any other
+mode), a stale state, a stalled loop (host time between two checks), the
 quadrotor or the link tip outside the geofence box, the battery below its minimum. Nothing is
 checked while a landing runs (the autopilot has the vehicle; Ctrl-C still counts). Before
 lift-off (the backend's ground phase) the box has no floor: the vehicle stands on the ground
@@ -10,7 +12,8 @@ lift-off (the backend's ground phase) the box has no floor: the vehicle stands o
 (PX4 SIH's EKF2 sank 0.6 m on the ground within 3 s of arming); the walls and the ceiling hold.
 
 On the first cause found it stops the setpoint stream and commands the safe action (after a
-take-over: nothing, the pilot has the vehicle), and returns a :class:`FailsafeTrip`; the trip is
+take-over or the autopilot's failsafe: nothing, the pilot or the autopilot has the vehicle; the
+runner then watches the autopilot's landing to the disarm), and returns a :class:`FailsafeTrip`; the trip is
 latched: every later check returns it again without commanding anything. The limits are plain
 numbers; the mission layer builds them from its mission file and turns a trip into its own event.
 """
@@ -28,10 +31,15 @@ from aeromanip.controller.vec3 import Vec3
 from aeromanip.vehicles.mavlink.backend import SafeAction
 from aeromanip.vehicles.mavlink.mission_vehicle import MissionVehicle
 
+AUTOPILOT_TEXT_WINDOW_S = 1.0
+"""The STATUSTEXTs of the last this many host seconds go into an autopilot failsafe's reason
+(ArduCopter says why: "GCS Failsafe" and the like)."""
+
 
 class FailsafeCause(enum.Enum):
     INTERRUPT = "interrupt"
     WATCHDOG = "watchdog"
+    AUTOPILOT = "autopilot_failsafe"
     TAKEOVER = "takeover"
     STALE_STATE = "stale_state"
     LOOP_STALL = "loop_stall"
@@ -118,6 +126,9 @@ class FailsafeMonitor:
         if cause is FailsafeCause.TAKEOVER:
             backend.stop_stream()  # the pilot has the vehicle: no further command
             action, result = None, "stream stopped; the pilot has control"
+        elif cause is FailsafeCause.AUTOPILOT:
+            backend.stop_stream()  # the autopilot is landing it: commanding anything would fight it
+            action, result = None, "stream stopped; the autopilot has the vehicle"
         else:
             action = self.limits.safe_action
             result = backend.failsafe(action)
@@ -136,6 +147,10 @@ class FailsafeMonitor:
         h = v.backend.health()
         if h.watchdog is not None:
             return FailsafeCause.WATCHDOG, h.watchdog, ()
+        if h.takeover is not None and h.mode in v.backend.profile.failsafe_modes:
+            texts = "; ".join(v.backend.statustexts_since(time.monotonic() - AUTOPILOT_TEXT_WINDOW_S))
+            said = f" (it said: {texts})" if texts else ""
+            return FailsafeCause.AUTOPILOT, f"autopilot failsafe: {h.takeover}{said}", (("mode", h.mode),)
         if h.takeover is not None:
             return FailsafeCause.TAKEOVER, f"pilot take-over: {h.takeover}", (("mode", h.mode),)
         s = v.last_sample

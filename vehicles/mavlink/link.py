@@ -155,6 +155,7 @@ class MavlinkLink:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._heartbeat_thread: threading.Thread | None = None
+        self._heartbeat_stopped = threading.Event()
         self.signing = signing_key is not None
         if signing_key is not None:
             if len(signing_key) != 32:
@@ -226,11 +227,21 @@ class MavlinkLink:
 
         def run() -> None:
             while not self._stop.is_set():
-                self.send(build())
+                if not self._heartbeat_stopped.is_set():
+                    self.send(build())
                 self._stop.wait(period_s)
 
         self._heartbeat_thread = threading.Thread(target=run, name="mavlink-heartbeat", daemon=True)
         self._heartbeat_thread.start()
+
+    def stop_heartbeat(self) -> None:
+        """Stop sending heartbeats for good while everything else keeps flowing (fault injection:
+        the ground station's heartbeat lost with the link up)."""
+        self._heartbeat_stopped.set()
+
+    @property
+    def heartbeat_stopped(self) -> bool:
+        return self._heartbeat_stopped.is_set()
 
     def gcs_heartbeat(self) -> Any:
         """A ground-station HEARTBEAT (MAV_TYPE_GCS, autopilot invalid)."""

@@ -74,6 +74,9 @@ class MavlinkVehicle(MavlinkBackend):
         self._request_streams()
         self._calibrate()
 
+    def stop_heartbeats(self) -> None:
+        self.link.stop_heartbeat()
+
     def _close_transport(self) -> None:
         """Stop the reader and heartbeat threads and close the link (idempotent)."""
         if self._reader.is_alive() and self._reader is not threading.current_thread():
