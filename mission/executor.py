@@ -647,7 +647,8 @@ class MissionExecutor:
             prog.peak_pos_err_m = max(prog.peak_pos_err_m, err)
         if not self._aborting:
             reason = self._safety(state, math.hypot(state.quad_pos[0] - ref.quad_pos[0][0],
-                                                    state.quad_pos[1] - ref.quad_pos[0][1]) if liftoff else err)
+                                                    state.quad_pos[1] - ref.quad_pos[0][1]) if liftoff else err,
+                                  floor=not liftoff)
             if reason is not None:
                 self.abort(reason)
         action = self._step_phase(t, err, abs(state.quad_pos[2] - ref.quad_pos[0][2]), ref)
@@ -724,15 +725,20 @@ class MissionExecutor:
                 warp.set_target(t, 1.0)
                 self._close_pause(t)
 
-    def _safety(self, state: VehicleState, err: float) -> str | None:
+    def _safety(self, state: VehicleState, err: float, floor: bool = True) -> str | None:
+        """Why the tick breaks a safety limit (one line), or None. ``floor`` False: the fence has no
+        floor (the vehicle stands on the ground waiting for its lift-off: a position below the floor
+        is the estimate drifting — PX4 SIH's EKF2 sank 0.65 m on the ground after arming and the tip
+        read 5 cm below a floor 0.65 m under the ground; the walls and the ceiling hold)."""
         fence, limit = self.mission.world.geofence, self.mission.safety.max_pos_err
-        floor = tip_fence_floor(fence.min[2], self.mission.world.ground_z)
-        breach = safety_breach(fence.min, fence.max, state.quad_pos, state.load_pos, err, limit, floor)
+        tip_floor = tip_fence_floor(fence.min[2], self.mission.world.ground_z) if floor else -math.inf
+        fence_min = fence.min if floor else (fence.min[0], fence.min[1], -math.inf)
+        breach = safety_breach(fence_min, fence.max, state.quad_pos, state.load_pos, err, limit, tip_floor)
         if breach == QUAD_OUTSIDE_FENCE:
             return f"geofence: quadrotor at {_fmt(state.quad_pos)} left the box {_fmt(fence.min)}..{_fmt(fence.max)}"
         if breach == TIP_OUTSIDE_FENCE:
-            tip_box = (fence.min[0], fence.min[1], floor)
-            why = "" if floor == fence.min[2] else (
+            tip_box = (fence.min[0], fence.min[1], tip_floor)
+            why = "" if tip_floor == fence.min[2] else (
                 f" (the fence's, its floor {TIP_BELOW_GROUND_ALLOWANCE:g} m below the ground for the tip)")
             return f"geofence: link tip at {_fmt(state.load_pos)} left the box {_fmt(tip_box)}..{_fmt(fence.max)}{why}"
         if breach == POSITION_ERROR_TOO_LARGE:

@@ -13,7 +13,7 @@ import pytest
 from aeromanip.controller.types import VehicleState
 from aeromanip.controller.vec3 import norm, sub
 from aeromanip.mission.events import LiftedOff, MissionEvent
-from aeromanip.mission.executor import LIFTOFF_WAIT, MissionExecutor
+from aeromanip.mission.executor import LIFTOFF_WAIT, MissionExecutor, tip_fence_floor
 from aeromanip.mission.mission_file import load_example
 from aeromanip.mission.runner import mission_controller
 from aeromanip.vehicles.mavlink.ground_phase import (
@@ -271,3 +271,24 @@ def test_a_horizontal_drift_on_the_ground_phase_is_still_held_to_max_pos_err() -
     ex = _executor([])
     ex.update(0.0, _state((0.6, 0.0, 0.3)), (0.0, 0.0, 0.0))
     assert ex.progress.aborted and "max_pos_err" in (ex.progress.reason or "")
+
+
+def test_waiting_for_the_lift_off_the_fence_has_no_floor_and_after_it_the_floor_holds() -> None:
+    """PX4 SIH's EKF2 sank 0.65 m on the ground after arming: the link tip read below the fence's
+    (tip) floor while the vehicle stood, and the mission aborted in its lift-off wait. Waiting there, a
+    position below the floor is the estimate drifting (the walls and the ceiling still hold); once
+    the vehicle has lifted off the floor holds again."""
+    mission = load_example("sitl-ardupilot")
+    fence = mission.world.geofence
+    floor = tip_fence_floor(fence.min[2], mission.world.ground_z)
+    sunk = (0.0, 0.0, floor - 0.05 + 0.1)  # the tip (0.1 m below in _state) 5 cm below the tip's floor
+    assert _state(sunk).load_pos[2] == pytest.approx(floor - 0.05)
+    ex = _executor([])
+    ex.update(0.0, _state(sunk), (0.0, 0.0, 0.0))
+    assert not ex.progress.aborted, ex.progress.reason
+    wall = _executor([])
+    wall.update(0.0, _state((fence.max[0] + 0.1, 0.0, 0.0)), (0.0, 0.0, 0.0))
+    assert wall.progress.aborted and "quadrotor" in (wall.progress.reason or "")
+    ex.lifted_off(DT, _state((0.0, 0.0, 0.3), (0.0, 0.0, 0.5)))
+    ex.update(2 * DT, _state(sunk), (0.0, 0.0, 0.0))
+    assert ex.progress.aborted and "link tip" in (ex.progress.reason or ""), ex.progress.reason

@@ -245,23 +245,28 @@ def test_killing_the_runner_mid_flight_hands_over_to_the_autopilot_timeout(
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize(("autopilot", "fired_kind", "first_mode", "timeout_s"), [
+    ("ardupilot", "gcs_failsafe", "LAND", 5.0),  # FS_GCS_TIMEOUT, FS_GCS_ENABLE 5
+    ("px4", "datalink_lost", "AUTO_LOITER", 10.0),  # COM_DL_LOSS_T; Hold for COM_FAIL_ACT_T, then NAV_DLL_ACT 3
+])
 def test_a_lost_gcs_heartbeat_alone_is_the_autopilots_failsafe_and_the_runner_watches_it_land(
-    procs, tmp_path: Path
+    procs, tmp_path: Path, autopilot: str, fired_kind: str, first_mode: str, timeout_s: float
 ) -> None:
     """``--inject-fault gcs-heartbeat-loss@goto_pick``: the runner's heartbeats stop, its setpoints
-    do not; the sim vehicle's GCS failsafe (FS_GCS_TIMEOUT 5 s of vehicle time) switches to LAND; the
-    runner reads that as the autopilot's failsafe (not a pilot's take-over), stops streaming,
-    commands nothing and watches the landing to the disarm."""
+    do not; the sim vehicle's failsafe switches mode (ArduPilot: LAND; PX4: Hold first, with its
+    HEARTBEAT's system_status CRITICAL, then AUTO_LAND); the runner reads that as the autopilot's
+    failsafe (not a pilot's take-over), stops streaming, commands nothing and watches the landing to
+    the disarm."""
     mission = short_mission(tmp_path)
-    sv, port = sim_vehicle(procs, "ardupilot", mission)
+    sv, port = sim_vehicle(procs, autopilot, mission)
     log = tmp_path / "hb.mcap"
     run = procs(["run", str(mission), *connect_args("mavlink", port), "--arm", "--log", str(log),
                  "--inject-fault", "gcs-heartbeat-loss@goto_pick"])  # fmt: skip
     assert run.wait(120.0) == 1, run.out
     events = sv.events()
-    t_fired = next(t for t, kind, _ in events if kind == "gcs_failsafe")
+    t_fired = next(t for t, kind, _ in events if kind == fired_kind)
     assert not any(kind == "setpoint_timeout" for _, kind, _ in events)  # the stream went on to the end
-    assert any(kind == "mode" and "-> LAND" in d for t, kind, d in events if t >= t_fired)
+    assert any(kind == "mode" and f"-> {first_mode}" in d for t, kind, d in events if t >= t_fired)
     assert not any(kind == "mode" and "(commanded)" in d for t, kind, d in events if t > t_fired)
     with LogReader(log) as r:
         records = list(r.records("/mission/events"))
@@ -270,12 +275,11 @@ def test_a_lost_gcs_heartbeat_alone_is_the_autopilots_failsafe_and_the_runner_wa
     fired = [e for e in records if e["kind"] == "failsafe"]
     assert injected["phase"] == "goto_pick"
     assert len(fired) == 1 and fired[0]["data"]["cause"] == "autopilot_failsafe"
-    assert fired[0]["data"]["action"] == "none"
-    assert fired[0]["data"]["mode"] == "LAND" and "GCS heartbeat lost" in fired[0]["data"]["reason"]
-    # the autopilot's timeout, counted from the last heartbeat (up to 1 s before the injection;
-    # heartbeats go at 1 Hz of host time, 4 s of vehicle time here), then one state update
+    assert fired[0]["data"]["action"] == "none" and fired[0]["data"]["mode"] == first_mode
+    # the autopilot's timeout, counted from the last heartbeat (up to 1 s of host time before the
+    # injection: SPEED s of vehicle time here), then one state update
     waited = fired[0]["t"] - injected["t"]
-    assert 5.0 - SPEED * 1.0 - 0.1 <= waited <= 5.0 + 0.5, waited
+    assert timeout_s - SPEED * 1.0 - 0.1 <= waited <= timeout_s + 0.5, waited
     assert summary is not None and summary["outcome"] == "aborted" and summary["landed"] is True
     assert summary["link"]["failsafe"]["cause"] == "autopilot_failsafe"
     kinds = [e["kind"] for e in records]

@@ -197,6 +197,8 @@ class MavlinkBackend(abc.ABC):
         self.mode = "UNKNOWN"
         self.armed = False
         self.takeover: str | None = None
+        self.autopilot_failsafe = False
+        """The autopilot's last HEARTBEAT said one of its own failsafes is in progress."""
         self.watchdog_reason: str | None = None
         """Why the backend's own watchdog stopped the stream (None: it did not)."""
         self._commanded_mode: str | None = None
@@ -285,9 +287,11 @@ class MavlinkBackend(abc.ABC):
 
     # -- telemetry in (the backend's threads) --------------------------------------------------
     def _on_heartbeat(self, src_system: int, src_component: int, mav_type: int, mav_autopilot: int,
-                      base_mode: int, custom: int, host: float) -> None:  # fmt: skip
+                      base_mode: int, custom: int, system_status: int, host: float) -> None:  # fmt: skip
         """A HEARTBEAT: the first autopilot's (not a ground station's) becomes the target; its
-        mode and arming state are the vehicle's (the mode from HEARTBEAT on both backends)."""
+        mode and arming state are the vehicle's (the mode from HEARTBEAT on both backends); its
+        ``system_status`` CRITICAL or EMERGENCY is a failsafe of the autopilot's own in progress
+        (ArduCopter's and PX4's HEARTBEAT streams set it while one is)."""
         if mav_type == mavlink.MAV_TYPE_GCS or mav_autopilot == mavlink.MAV_AUTOPILOT_INVALID:
             return
         with self._cv:
@@ -296,6 +300,7 @@ class MavlinkBackend(abc.ABC):
             if src_system != self.target_system or src_component != self.target_component:
                 return
             self._heartbeat = Stamped(int(mav_autopilot), host)
+            self.autopilot_failsafe = system_status in (mavlink.MAV_STATE_CRITICAL, mavlink.MAV_STATE_EMERGENCY)
             self._cv.notify_all()
         found = ap.autopilot_from_heartbeat(mav_autopilot) or self.autopilot
         self._on_mode(ap.mode_name(found, custom), bool(base_mode & ap.MAV_MODE_FLAG_SAFETY_ARMED))
@@ -450,9 +455,10 @@ class MavlinkBackend(abc.ABC):
             frac, volts = self._battery
             mode, armed, watchdog = self.mode, self.armed, self.watchdog_reason
             takeover = self.takeover or watchdog
+            in_failsafe = self.autopilot_failsafe
         state_age = None if pos is None or att is None else now - min(pos.host, att.host)
         return Health(self._heartbeat_age_s(now), state_age, mode, armed, takeover, frac, volts,
-                      self._rejected_signatures(), watchdog)  # fmt: skip
+                      self._rejected_signatures(), watchdog, in_failsafe)  # fmt: skip
 
     def _heartbeat_age_s(self, now: float) -> float | None:
         with self._cv:

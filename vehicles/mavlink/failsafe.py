@@ -2,8 +2,9 @@
 
 :meth:`FailsafeMonitor.check` runs at every control tick, in this order: Ctrl-C
 (:meth:`FailsafeMonitor.interrupt`), the backend's watchdog, the autopilot's own failsafe (the
-vehicle switched to one of its landing or return modes, e.g. ArduCopter's LAND on a lost
-ground-station heartbeat), a pilot take-over (the vehicle left the commanded mode for any other
+vehicle left the commanded mode while its HEARTBEAT says a failsafe is in progress, or for one of
+the modes its failsafes land in: ArduCopter's LAND on a lost ground-station heartbeat, PX4's Hold
+for COM_FAIL_ACT_T before its action), a pilot take-over (the vehicle left the commanded mode for any other
 mode), a stale state, a stalled loop (host time between two checks), the
 quadrotor or the link tip outside the geofence box, the battery below its minimum. Nothing is
 checked while a landing runs (the autopilot has the vehicle; Ctrl-C still counts). Before
@@ -147,7 +148,8 @@ class FailsafeMonitor:
         h = v.backend.health()
         if h.watchdog is not None:
             return FailsafeCause.WATCHDOG, h.watchdog, ()
-        if h.takeover is not None and h.mode in v.backend.profile.failsafe_modes:
+        if h.takeover is not None and h.watchdog is None and (
+                h.autopilot_failsafe or h.mode in v.backend.profile.failsafe_modes):
             texts = "; ".join(v.backend.statustexts_since(time.monotonic() - AUTOPILOT_TEXT_WINDOW_S))
             said = f" (it said: {texts})" if texts else ""
             return FailsafeCause.AUTOPILOT, f"autopilot failsafe: {h.takeover}{said}", (("mode", h.mode),)

@@ -132,7 +132,8 @@ class MavsdkVehicle(MavlinkBackend):
     # -- messages in (MAVSDK's threads) --------------------------------------------------------
     def _cb_heartbeat(self, f: dict[str, Any], msg: MavlinkMessage) -> None:
         self._on_heartbeat(int(msg.system_id), int(msg.component_id), int(f["type"]), int(f["autopilot"]),
-                           int(f["base_mode"]), int(f["custom_mode"]), time.monotonic())  # fmt: skip
+                           int(f["base_mode"]), int(f["custom_mode"]), int(f["system_status"]),
+                           time.monotonic())  # fmt: skip
 
     def _cb_position(self, f: dict[str, Any], _msg: MavlinkMessage) -> None:
         self._on_position((float(f["x"]), float(f["y"]), float(f["z"])),

@@ -100,7 +100,7 @@ class MavlinkVehicle(MavlinkBackend):
         src = msg.get_srcSystem()
         if kind == "HEARTBEAT":
             self._on_heartbeat(src, msg.get_srcComponent(), msg.type, msg.autopilot, msg.base_mode, msg.custom_mode,
-                               now)  # fmt: skip
+                               msg.system_status, now)  # fmt: skip
             return
         if self._heartbeat is None or src != self.target_system:
             return

@@ -47,7 +47,8 @@ class StateSample:
 class Health:
     """The link and vehicle status the runner watches every tick. ``takeover``: the vehicle no
     longer flies our stream (a mode change from outside, or ``watchdog``: the backend's own
-    watchdog stopped the stream, with the reason)."""
+    watchdog stopped the stream, with the reason); ``autopilot_failsafe``: the autopilot's HEARTBEAT
+    says one of its own failsafes is in progress (system_status CRITICAL or EMERGENCY)."""
 
     heartbeat_age_s: float | None
     state_age_s: float | None
@@ -58,6 +59,7 @@ class Health:
     battery_volts: float | None
     rejected_signature: int
     watchdog: str | None = None
+    autopilot_failsafe: bool = False
 
 
 T = TypeVar("T")

@@ -10,7 +10,11 @@ Emulated:
   altitude (armed, in mode); GCS heartbeats from SYSID_MYGCS lost for FS_GCS_TIMEOUT with
   FS_GCS_ENABLE set: LAND.
 - PX4: setpoints tracked in any mode, OFFBOARD accepted only after >= 2 Hz for over a second; raw
-  thrust; COM_OF_LOSS_T without a setpoint: switch to the COM_OBL_RC_ACT mode.
+  thrust; COM_OF_LOSS_T without a setpoint: switch to the COM_OBL_RC_ACT mode; no ground-station
+  heartbeat for COM_DL_LOSS_T with NAV_DLL_ACT set: Hold (AUTO_LOITER) for COM_FAIL_ACT_T, then
+  the NAV_DLL_ACT mode (PX4's failsafe framework: "Failsafe activated: entering Hold for 5 s").
+- Both: while one of these failsafes is in progress the HEARTBEAT's system_status is CRITICAL
+  (``failsafe_active``; cleared by a commanded mode change or the disarm), as both firmwares send.
 - Both: a setpoint with the throttle ignored, a non-unit quaternion (when used) or a partial
   rate mask is dropped. Hold/land modes run a simple level/altitude/position controller that
   knows the thrust only through the (possibly wrong) hover parameter, corrected by an integrator.
@@ -37,6 +41,8 @@ IDLE_THROTTLE = 0.05
 FLARE_HEIGHT_M = 0.6
 FLARE_SPEED_M_S = 0.2
 ARM_MODES_ARDUPILOT = ("STABILIZE", "ACRO", "ALT_HOLD", "GUIDED", "GUIDED_NOGPS", "LOITER", "POSHOLD", "BRAKE")
+PX4_DATALINK_LOSS_ACTIONS: dict[int, str] = {1: "AUTO_LOITER", 2: "AUTO_RTL", 3: "AUTO_LAND"}
+"""PX4's NAV_DLL_ACT values the emulator flies (0: disabled; termination and lockdown are not emulated)."""
 
 
 @dataclass(frozen=True)
@@ -97,6 +103,9 @@ class AutopilotEmulator:
         self.setpoint: Setpoint | None = None
         self.timed_out = False
         self.last_gcs_heartbeat: float | None = None
+        self.failsafe_active = False
+        self._failsafe_action: tuple[float, str] | None = None
+        """PX4's delayed failsafe action: (vehicle time, mode) after its Hold."""
         self._stream_start: float | None = None
         self._vz_integral = 0.0
         self._hold_xy: tuple[float, float] | None = None
@@ -162,6 +171,7 @@ class AutopilotEmulator:
         if self.autopilot == "px4" and mode == "OFFBOARD" and not self.stream_running(t):
             return MavResult.TEMPORARILY_REJECTED, "OFFBOARD rejected: no setpoint stream for 1 s at >= 2 Hz"
         self._switch(t, mode, "commanded")
+        self.failsafe_active, self._failsafe_action = False, None
         if mode in self.profile.control_modes:
             self.timed_out = False
         return MavResult.ACCEPTED, ""
@@ -186,6 +196,7 @@ class AutopilotEmulator:
         if airborne and not force:
             return MavResult.DENIED, "Disarm refused: flying (use force)"
         self.armed = False
+        self.failsafe_active, self._failsafe_action = False, None
         self._event(t, "disarmed", why)
         return MavResult.ACCEPTED, ""
 
@@ -211,6 +222,7 @@ class AutopilotEmulator:
                     self.disarm(t, True, airborne, why=f"offboard loss action {target}")
                     target = "AUTO_LAND"
                 self._switch(t, target, "offboard loss")
+                self.failsafe_active = self.armed
         if (
             self.autopilot == "ardupilot"
             and self.armed
@@ -222,8 +234,28 @@ class AutopilotEmulator:
             if airborne:
                 self._event(t, "gcs_failsafe", "GCS heartbeat lost: LAND")
                 self._switch(t, "LAND", "GCS failsafe")
+                self.failsafe_active = True
             else:
                 self.disarm(t, True, False, why="GCS failsafe on the ground")
+        if self.autopilot == "px4":
+            self._px4_datalink(t)
+
+    def _px4_datalink(self, t: float) -> None:
+        """PX4's data-link-loss failsafe: Hold for COM_FAIL_ACT_T, then the NAV_DLL_ACT mode."""
+        act = PX4_DATALINK_LOSS_ACTIONS.get(int(self.params.get("NAV_DLL_ACT", 0)))
+        pending = self._failsafe_action
+        if pending is not None and t >= pending[0]:
+            self._failsafe_action = None
+            self._switch(t, pending[1], "data link lost")
+            return
+        if (act is None or not self.armed or self.failsafe_active or self.last_gcs_heartbeat is None
+                or t - self.last_gcs_heartbeat <= float(self.params.get("COM_DL_LOSS_T", 10.0))):
+            return
+        delay = float(self.params.get("COM_FAIL_ACT_T", 5.0))
+        self._event(t, "datalink_lost", f"no GCS heartbeat for COM_DL_LOSS_T: Hold for {delay:g} s, then {act}")
+        self._switch(t, "AUTO_LOITER", "failsafe hold")
+        self.failsafe_active = True
+        self._failsafe_action = (t + delay, act)
 
     def command(self, t: float, dt: float, state: VehicleState, airborne: bool) -> Command:
         """The plant command (true thrust [N], world rate [rad/s]) for the next tick."""

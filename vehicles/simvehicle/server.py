@@ -592,6 +592,8 @@ class SimVehicleServer:
             emu = self.autopilot
             base = ap.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (ap.MAV_MODE_FLAG_SAFETY_ARMED if emu.armed else 0)
             status = mavlink.MAV_STATE_ACTIVE if emu.armed else mavlink.MAV_STATE_STANDBY
+            if emu.armed and emu.failsafe_active:
+                status = mavlink.MAV_STATE_CRITICAL  # both firmwares, while a failsafe of theirs is in progress
             msg = mav.heartbeat_encode(ap.MAV_TYPE_QUADROTOR, self.profile.mav_autopilot, base, emu.custom_mode, status)
         elif name == "LOCAL_POSITION_NED":
             p, v = enu_to_ned(s.quad_pos), enu_to_ned(s.quad_vel)
