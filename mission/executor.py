@@ -69,6 +69,15 @@ RETRY_ASCENT = 0.3
 PLACE_GATE_WAIT = 5.0
 PLACE_RETRY_LIFT = 0.05
 PLACE_RETRIES = 2
+# The last PLACE_APPROACH_HEIGHT [m] of a placing descent's reference (the load about to touch the
+# target) is also gated on the link tip's horizontal distance from where the reference puts it,
+# at PLACE_APPROACH_FRACTION of the target's placement tolerance: friction holds the load where it
+# touches down, and the quadrotor's 3 cm gate let ArduPilot's box touch down 4.7-5.0 cm off a 5 cm
+# tolerance over the bridge. At most PLACE_APPROACH_WAIT [s] past the descent's nominal duration;
+# then only the position gate holds it (the release hold's placement test still judges).
+PLACE_APPROACH_HEIGHT = 0.04
+PLACE_APPROACH_FRACTION = 0.5
+PLACE_APPROACH_WAIT = 5.0
 # Longest link-direction blend at the start of a phase [s].
 DIRECTION_BLEND_TIME = 2.0
 # Grasp confirmation by lifting (a vehicle that reports no gripper state): height [m] and speed
@@ -697,14 +706,25 @@ class MissionExecutor:
         release direction) against the target's ``placement_tolerance`` (the mission's own test of
         a placement): the load rests on the target there, held by friction, and the vehicle cannot
         close a tracking error (over the bridge a box resting 3.7 cm off the reference kept a 3 cm
-        gate shut for 30 s)."""
-        if phase.name == "release" and phase.task is not None and self._state is not None:
-            target = self.mission.target(self.mission.tasks[phase.task].place)
-            length = self.mission.vehicle.link_length
-            want = sub(ref.quad_pos[0], scale(length, ref.link_dir[0]))
-            tip = self._state.load_pos
-            return math.hypot(tip[0] - want[0], tip[1] - want[1]), target.placement_tolerance, phase
-        return err, self.mission.profile.gate_tolerance, phase
+        gate shut for 30 s). In the last PLACE_APPROACH_HEIGHT of a placing descent, whichever of
+        the position error and the tip's horizontal error (against PLACE_APPROACH_FRACTION of the
+        placement tolerance) is the larger share of its tolerance."""
+        gate_tol = self.mission.profile.gate_tolerance
+        if phase.task is None or self._state is None or phase.name not in ("release", "descend_place"):
+            return err, gate_tol, phase
+        target = self.mission.target(self.mission.tasks[phase.task].place)
+        length = self.mission.vehicle.link_length
+        want = sub(ref.quad_pos[0], scale(length, ref.link_dir[0]))
+        tip = self._state.load_pos
+        tip_err = math.hypot(tip[0] - want[0], tip[1] - want[1])
+        if phase.name == "release":
+            return tip_err, target.placement_tolerance, phase
+        approaching = (ref.quad_pos[0][2] - phase.end_pos[2] <= PLACE_APPROACH_HEIGHT
+                       and self._t - self._phase_started <= phase.duration + PLACE_APPROACH_WAIT)
+        tip_tol = PLACE_APPROACH_FRACTION * target.placement_tolerance
+        if approaching and tip_err * gate_tol > err * tip_tol:
+            return tip_err, tip_tol, phase
+        return err, gate_tol, phase
 
     def _gate(self, t: float, err: float, tol: float, phase: Phase) -> None:
         warp = self.reference.warp

@@ -17,7 +17,14 @@ from aeromanip.mission.events import (
     PhaseStarted,
     Released,
 )
-from aeromanip.mission.executor import PLACE_GATE_WAIT, PLACE_RETRIES, MissionExecutor
+from aeromanip.mission.executor import (
+    PLACE_APPROACH_FRACTION,
+    PLACE_APPROACH_HEIGHT,
+    PLACE_APPROACH_WAIT,
+    PLACE_GATE_WAIT,
+    PLACE_RETRIES,
+    MissionExecutor,
+)
 from aeromanip.mission.mission_file import load_example
 from aeromanip.mission.runner import mission_controller
 from aeromanip.vehicles.simulator import rest_state
@@ -177,3 +184,76 @@ def test_the_release_switches_the_mass_at_the_command_not_at_a_late_acknowledgem
     assert mass_at_command == pytest.approx(mission.vehicle.tip_mass(0.0))
     released = [e for e in events if isinstance(e.payload, Released)]
     assert released[0].t == pytest.approx(sent_at + 1.0, abs=dt)
+
+
+def _fly_placing_descent(offset_y: float, settle_after_s: float | None = None,
+                         heights: dict[float, float] | None = None) -> list[MissionEvent]:
+    """The shipped example's executor on its reference, the vehicle ``offset_y`` [m] beside it
+    through the placing descent (quadrotor and link tip alike), back on it ``settle_after_s`` after
+    the descent's first gate pause (None: never); ``heights`` gets, per tick of the descent, the
+    reference's height above the descent's end [m]."""
+    events: list[MissionEvent] = []
+    mission = load_example("pick-and-place")
+    ex = MissionExecutor(mission, mission_controller(mission), 0.0, events.append)
+    dt = 1.0 / mission.control.rate_hz
+    t, released = 0.0, False
+    while t < 200.0 and not released:
+        ref = ex.reference.sample(t)
+        paused = [e.t for e in events if isinstance(e.payload, GatePaused) and e.phase == "descend_place"]
+        settled = settle_after_s is not None and paused and t >= paused[0] + settle_after_s
+        descending = ex.reference.phase.name == "descend_place"
+        if descending and heights is not None:
+            heights[t] = ref.quad_pos[0][2] - ex.reference.phase.end_pos[2]
+        off = offset_y if descending and not settled else 0.0
+        pos = add(ref.quad_pos[0], (0.0, off, 0.0))
+        action = ex.update(t, rest_state(pos, ref.link_dir[0], mission.vehicle.link_length), (0.0, 0.0, 0.0))
+        if action is not None:
+            ex.action_finished(t, ActionOutcome(action, True))
+        released = any(isinstance(e.payload, Released) for e in events)
+        t += dt
+    assert released, "no release"
+    return events
+
+
+def _descent_pauses(events: list[MissionEvent]) -> list[MissionEvent]:
+    return [e for e in events if isinstance(e.payload, GatePaused) and e.phase == "descend_place"]
+
+
+def test_the_last_centimetres_of_a_placing_descent_are_gated_on_the_tips_horizontal_error() -> None:
+    """2.6 cm beside the reference: inside the 3 cm position gate all the way down, outside half the
+    target's 5 cm placement tolerance: the descent pauses, and only in its last
+    PLACE_APPROACH_HEIGHT; back on the reference, it resumes and the load is released there."""
+    mission = load_example("pick-and-place")
+    target = mission.world.targets[0]
+    heights: dict[float, float] = {}
+    events = _fly_placing_descent(0.026, settle_after_s=1.0, heights=heights)
+    pauses = _descent_pauses(events)
+    assert len(pauses) == 1, pauses
+    paused = pauses[0].payload
+    assert isinstance(paused, GatePaused)
+    assert paused.tolerance == pytest.approx(PLACE_APPROACH_FRACTION * target.placement_tolerance)
+    assert paused.error == pytest.approx(0.026, abs=1e-6)
+    # at the first tick of the approach: the reference PLACE_APPROACH_HEIGHT above the descent's end
+    before = [h for t, h in heights.items() if t < pauses[0].t]
+    assert min(before) > PLACE_APPROACH_HEIGHT >= heights[pauses[0].t] > PLACE_APPROACH_HEIGHT - 0.002
+    resumed = [e for e in events if isinstance(e.payload, GateResumed) and e.phase == "descend_place"]
+    assert len(resumed) == 1 and resumed[0].t - pauses[0].t == pytest.approx(1.0, abs=0.05)
+    released = next(e.payload for e in events if isinstance(e.payload, Released))
+    assert isinstance(released, Released) and released.placement_error_m < 1e-6
+
+
+def test_within_half_the_placement_tolerance_the_approach_does_not_pause() -> None:
+    assert _descent_pauses(_fly_placing_descent(0.02)) == []
+
+
+def test_a_tip_that_never_settles_holds_the_approach_no_longer_than_its_wait() -> None:
+    """2.6 cm beside the reference for good: the approach's gate lets go PLACE_APPROACH_WAIT after the
+    descent's nominal end (the position gate, 2.6 < 0.9 x 3 cm, resumes it), and the release hold's
+    placement test (2.6 cm within 5 cm) releases the load."""
+    events = _fly_placing_descent(0.026)
+    start = next(e for e in events if isinstance(e.payload, PhaseStarted) and e.phase == "descend_place")
+    assert isinstance(start.payload, PhaseStarted)
+    resumed = [e for e in events if isinstance(e.payload, GateResumed) and e.phase == "descend_place"]
+    assert len(_descent_pauses(events)) == 1 and len(resumed) == 1
+    assert resumed[0].t - start.t == pytest.approx(start.payload.duration_s + PLACE_APPROACH_WAIT, abs=0.05)
+    assert not any(isinstance(e.payload, Aborted) for e in events)
