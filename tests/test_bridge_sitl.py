@@ -25,6 +25,7 @@ import sys
 import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from aeromanip.mission.app.sitl_bridge import BridgeConfig, BridgeSession
@@ -237,16 +238,12 @@ roll and pitch inertia (65-70 cm in the ascent, out of the geofence, 2 of 2 flig
 flights placed the box 2.5 cm from the target by the truth."""
 
 
-@pytest.mark.sitl_long
-@pytest.mark.slow
-def test_shipped_pick_and_place_through_aeromanip_run(firmware: tuple[str, Path], tmp_path: Path) -> None:
-    """``aeromanip sitl-bridge --launch`` and ``aeromanip run --backend mavlink`` as a user runs
-    them (on ArduPilot with the compensation identified from an earlier flight): the mission
-    succeeds, the box rests within the target's placement tolerance by the truth, and the runner's
-    placement error (from the autopilot's estimate) agrees with the truth's within 1.5 cm
-    (flights: ArduPilot 2.2-2.7 cm and 4.7 cm by the truth, 0.2 cm apart; PX4 4.3 cm and 1.7 cm,
-    0.1 and 1.0 cm apart: PX4's hold wanders 3-7 cm in the gusts near the ground)."""
-    autopilot, build = firmware
+def bridge_and_run(autopilot: str, build: Path, tmp_path: Path, control_keys: str | None = None,
+                   extra: tuple[str, ...] = ()) -> tuple[subprocess.CompletedProcess[str], dict[str, Any],
+                                                         dict[str, Any]]:
+    """``aeromanip sitl-bridge --launch`` and, once the firmware can arm, the ``aeromanip run`` command
+    it prints (the shipped example, with ``control_keys`` pasted into its ``control:`` section, and
+    ``extra`` arguments) as a user runs them: (the run, its summary, the bridge's report)."""
     bridge_json, run_json = tmp_path / "bridge.json", tmp_path / "run.json"
     bridge = subprocess.Popen(
         [sys.executable, "-m", "aeromanip", "sitl-bridge", "--example", "pick-and-place", "--autopilot", autopilot,
@@ -263,21 +260,33 @@ def test_shipped_pick_and_place_through_aeromanip_run(firmware: tuple[str, Path]
                 break
         assert command is not None
         threading.Thread(target=bridge.stdout.read, daemon=True).start()  # keep the pipe drained
-        if autopilot in IDENTIFIED_CONTROL:
+        if control_keys is not None:
             text = example_path("pick-and-place").read_text(encoding="utf-8")
             mission = tmp_path / "identified.yaml"
-            mission.write_text(text.replace("\ncontrol:\n", "\ncontrol:\n" + IDENTIFIED_CONTROL[autopilot], 1),
-                               encoding="utf-8")
+            mission.write_text(text.replace("\ncontrol:\n", "\ncontrol:\n" + control_keys, 1), encoding="utf-8")
             at = command.index("--example")
             command[at:at + 2] = [str(mission)]
         run = subprocess.run([sys.executable, "-m", "aeromanip", *command[1:], "--json", str(run_json),
-                              "--log", str(tmp_path / "run.mcap")], capture_output=True, text=True, timeout=400)
-        assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-2000:]
+                              "--log", str(tmp_path / "run.mcap"), *extra], capture_output=True, text=True,
+                             timeout=400)  # fmt: skip
     finally:
         os.killpg(bridge.pid, 15)
         bridge.wait(60)
-    summary = json.loads(run_json.read_text())
-    report = json.loads(bridge_json.read_text())
+    return run, json.loads(run_json.read_text()), json.loads(bridge_json.read_text())
+
+
+@pytest.mark.sitl_long
+@pytest.mark.slow
+def test_shipped_pick_and_place_through_aeromanip_run(firmware: tuple[str, Path], tmp_path: Path) -> None:
+    """``aeromanip sitl-bridge --launch`` and ``aeromanip run --backend mavlink`` as a user runs
+    them (on ArduPilot with the compensation identified from an earlier flight): the mission
+    succeeds, the box rests within the target's placement tolerance by the truth, and the runner's
+    placement error (from the autopilot's estimate) agrees with the truth's within 1.5 cm
+    (flights: ArduPilot 2.2-2.7 cm and 4.7 cm by the truth, 0.2 cm apart; PX4 4.3 cm and 1.7 cm,
+    0.1 and 1.0 cm apart: PX4's hold wanders 3-7 cm in the gusts near the ground)."""
+    autopilot, build = firmware
+    run, summary, report = bridge_and_run(autopilot, build, tmp_path, IDENTIFIED_CONTROL.get(autopilot))
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-2000:]
     target = load_mission(example_path("pick-and-place")).world.targets[0].position
     placed = report["objects"]["box"]
     assert summary["outcome"] == "success"
@@ -285,3 +294,28 @@ def test_shipped_pick_and_place_through_aeromanip_run(firmware: tuple[str, Path]
     tolerance = load_mission(example_path("pick-and-place")).world.targets[0].placement_tolerance
     assert by_truth <= tolerance
     assert abs(summary["objects"][0]["placement_error_m"] - by_truth) <= 0.015
+
+
+@pytest.mark.sitl_long
+@pytest.mark.slow
+def test_a_lost_ground_station_heartbeat_is_the_autopilots_failsafe_and_it_lands(
+    firmware: tuple[str, Path], tmp_path: Path
+) -> None:
+    """``aeromanip run --inject-fault gcs-heartbeat-loss@goto_pick`` over the bridge: the runner's
+    heartbeats stop, its setpoints go on; ArduCopter lands after FS_GCS_TIMEOUT, PX4 after
+    COM_DL_LOSS_T (NAV_DLL_ACT 3; with or without a COM_FAIL_ACT_T Hold first); both say so in their HEARTBEAT's
+    system_status. The runner reports the autopilot's failsafe, commands nothing, watches the
+    landing to the disarm; by the truth the vehicle touched down gently, the box never picked."""
+    autopilot, build = firmware
+    run, summary, report = bridge_and_run(autopilot, build, tmp_path, IDENTIFIED_CONTROL.get(autopilot),
+                                          ("--inject-fault", "gcs-heartbeat-loss@goto_pick"))
+    assert run.returncode == 1, run.stdout[-3000:] + run.stderr[-2000:]
+    fired = summary["link"]["failsafe"]
+    assert summary["outcome"] == "aborted" and fired["cause"] == "autopilot_failsafe", (summary["reason"], fired)
+    assert fired["action"] == "none" and summary["landed"] is True, summary
+    # PX4's failsafe framework holds for COM_FAIL_ACT_T first or lands at once (SIH by hand: the Hold;
+    # over the bridge: AUTO_LAND 12.0 s after the injection); the runner reads both as PX4's failsafe
+    assert fired["mode"] in (("LAND",) if autopilot == "ardupilot" else ("AUTO_LOITER", "AUTO_LAND")), fired
+    last = report["touchdowns"][-1]
+    assert last["speed_m_s"] < 1.0 and last["t"] > 30.0, report["touchdowns"]
+    assert report["held_at_end"] is None
