@@ -69,15 +69,14 @@ RETRY_ASCENT = 0.3
 PLACE_GATE_WAIT = 5.0
 PLACE_RETRY_LIFT = 0.05
 PLACE_RETRIES = 2
-# The last PLACE_APPROACH_HEIGHT [m] of a placing descent's reference (the load about to touch the
-# target) is also gated on the link tip's horizontal distance from where the reference puts it,
-# at PLACE_APPROACH_FRACTION of the target's placement tolerance: friction holds the load where it
-# touches down, and the quadrotor's 3 cm gate let ArduPilot's box touch down 4.7-5.0 cm off a 5 cm
-# tolerance over the bridge. At most PLACE_APPROACH_WAIT [s] past the descent's nominal duration;
-# then only the position gate holds it (the release hold's placement test still judges).
-PLACE_APPROACH_HEIGHT = 0.04
-PLACE_APPROACH_FRACTION = 0.5
-PLACE_APPROACH_WAIT = 5.0
+# For its first PLACE_TIGHT_WAIT [s] past its nominal duration the release hold's gate holds the
+# load to PLACE_TIGHT_FRACTION of the target's placement tolerance, so that the release is commanded
+# while the link tip is over the target: over the bridge the box resting on the pad moved 1 -> 4.7 cm
+# in the last second before a release at the tolerance's edge (the vehicle drags it; the gusts near
+# the ground move the tip 2-6 cm within a second), after 0.9 cm a moment before. Then the whole
+# tolerance (and the re-placement above).
+PLACE_TIGHT_FRACTION = 0.4
+PLACE_TIGHT_WAIT = 3.0
 # Longest link-direction blend at the start of a phase [s].
 DIRECTION_BLEND_TIME = 2.0
 # Grasp confirmation by lifting (a vehicle that reports no gripper state): height [m] and speed
@@ -678,7 +677,7 @@ class MissionExecutor:
                 return self._next_phase(t)
             return None
         if phase.gated and not self._aborting:
-            self._gate(t, *self._gate_error(phase, err, ref))
+            self._gate(t, phase, *self._gate_error(phase, err, ref))
             if phase.name == "release" and self._paused is not None and t - self._paused.start_s >= PLACE_GATE_WAIT:
                 self._place_again = True  # the load rests outside the tolerance: lift it and place again
                 self._close_pause(t)
@@ -699,39 +698,32 @@ class MissionExecutor:
             self.abort(f"phase {phase.name} ran {PHASE_OVERRUN_LIMIT:g} s past its nominal duration")
         return None
 
-    def _gate_error(self, phase: Phase, err: float, ref: RefSample) -> tuple[float, float, Phase]:
-        """What a gated phase's gate compares (error [m], tolerance [m], the phase): the position
+    def _gate_error(self, phase: Phase, err: float, ref: RefSample) -> tuple[float, float, float]:
+        """What a gated phase's gate compares (error [m], tolerance [m], the share of the tolerance it
+        resumes at): the position
         error against ``profile.gate_tolerance``, but in the release hold the link tip's horizontal
         distance from where the reference puts it (on the target once the link has turned to its
         release direction) against the target's ``placement_tolerance`` (the mission's own test of
         a placement): the load rests on the target there, held by friction, and the vehicle cannot
         close a tracking error (over the bridge a box resting 3.7 cm off the reference kept a 3 cm
-        gate shut for 30 s). In the last PLACE_APPROACH_HEIGHT of a placing descent, whichever of
-        the position error and the tip's horizontal error (against PLACE_APPROACH_FRACTION of the
-        placement tolerance) is the larger share of its tolerance."""
-        gate_tol = self.mission.profile.gate_tolerance
-        if phase.task is None or self._state is None or phase.name not in ("release", "descend_place"):
-            return err, gate_tol, phase
-        target = self.mission.target(self.mission.tasks[phase.task].place)
-        length = self.mission.vehicle.link_length
-        want = sub(ref.quad_pos[0], scale(length, ref.link_dir[0]))
-        tip = self._state.load_pos
-        tip_err = math.hypot(tip[0] - want[0], tip[1] - want[1])
-        if phase.name == "release":
-            return tip_err, target.placement_tolerance, phase
-        approaching = (ref.quad_pos[0][2] - phase.end_pos[2] <= PLACE_APPROACH_HEIGHT
-                       and self._t - self._phase_started <= phase.duration + PLACE_APPROACH_WAIT)
-        tip_tol = PLACE_APPROACH_FRACTION * target.placement_tolerance
-        if approaching and tip_err * gate_tol > err * tip_tol:
-            return tip_err, tip_tol, phase
-        return err, gate_tol, phase
+        gate shut for 30 s); for the hold's first PLACE_TIGHT_WAIT past its nominal duration,
+        PLACE_TIGHT_FRACTION of that tolerance (the release is commanded with the tip over the
+        target). Resuming at GATE_RESUME_FRACTION of the tolerance, the release hold's whole
+        tolerance at the tolerance itself: a resting load's error does not settle further (PX4 over
+        the bridge: a box resting 4.7 cm off, within the 5 cm, kept the gate shut after one reading
+        of 5.07 cm)."""
+        if phase.name == "release" and phase.task is not None and self._state is not None:
+            target = self.mission.target(self.mission.tasks[phase.task].place)
+            length = self.mission.vehicle.link_length
+            want = sub(ref.quad_pos[0], scale(length, ref.link_dir[0]))
+            tip = self._state.load_pos
+            tight = self._t - self._phase_started < phase.duration + PLACE_TIGHT_WAIT
+            tol = target.placement_tolerance * (PLACE_TIGHT_FRACTION if tight else 1.0)
+            return math.hypot(tip[0] - want[0], tip[1] - want[1]), tol, GATE_RESUME_FRACTION if tight else 1.0
+        return err, self.mission.profile.gate_tolerance, GATE_RESUME_FRACTION
 
-    def _gate(self, t: float, err: float, tol: float, phase: Phase) -> None:
+    def _gate(self, t: float, phase: Phase, err: float, tol: float, fraction: float) -> None:
         warp = self.reference.warp
-        # the release hold's error is a resting load's, which does not settle further: it resumes
-        # at the tolerance itself (PX4 over the bridge: a box resting 4.7 cm off, within the 5 cm,
-        # kept the gate shut after one reading of 5.07 cm)
-        fraction = 1.0 if phase.name == "release" else GATE_RESUME_FRACTION
         change = gate_transition(self._paused is not None, err, tol, fraction)
         if self._paused is None:
             if change == GATE_PAUSES:

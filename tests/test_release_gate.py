@@ -5,6 +5,8 @@ the load."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import pytest
 from aeromanip.controller.vec3 import Vec3, add
 from aeromanip.mission.events import (
@@ -18,11 +20,10 @@ from aeromanip.mission.events import (
     Released,
 )
 from aeromanip.mission.executor import (
-    PLACE_APPROACH_FRACTION,
-    PLACE_APPROACH_HEIGHT,
-    PLACE_APPROACH_WAIT,
     PLACE_GATE_WAIT,
     PLACE_RETRIES,
+    PLACE_TIGHT_FRACTION,
+    PLACE_TIGHT_WAIT,
     MissionExecutor,
 )
 from aeromanip.mission.mission_file import load_example
@@ -31,37 +32,86 @@ from aeromanip.vehicles.simulator import rest_state
 from aeromanip.vehicles.vehicle import RELEASE, ActionOutcome
 
 
-def _release_pauses(offset_y: float) -> list[GatePaused]:
+def _release_pauses(offset_y: float | Callable[[float], float]) -> list[MissionEvent]:
     """Fly the shipped example's executor on its reference (every action succeeding at once) and,
-    from the release hold on, ``offset_y`` [m] beside it: the gate pauses of the release hold."""
+    from the release hold on, ``offset_y`` [m] beside it (or ``offset_y(s)``, s the time since the
+    hold began): every event."""
     events: list[MissionEvent] = []
     mission = load_example("pick-and-place")
     ex = MissionExecutor(mission, mission_controller(mission), 0.0, events.append)
     dt = 1.0 / mission.control.rate_hz
     t, released_at = 0.0, None
-    while t < 200.0 and (released_at is None or t < released_at + 2.0):
+    while t < 200.0 and (released_at is None or t < released_at + TIGHT_END_S + 2.0):
         ref = ex.reference.sample(t)
         in_release = ex.reference.phase.name == "release"
         if in_release and released_at is None:
             released_at = t
-        pos = add(ref.quad_pos[0], (0.0, offset_y, 0.0)) if in_release else ref.quad_pos[0]
+        off = offset_y(t - released_at) if callable(offset_y) and released_at is not None else offset_y
+        pos = add(ref.quad_pos[0], (0.0, float(off), 0.0)) if in_release else ref.quad_pos[0]
         action = ex.update(t, rest_state(pos, ref.link_dir[0], mission.vehicle.link_length), (0.0, 0.0, 0.0))
         if action is not None:
             ex.action_finished(t, ActionOutcome(action, True))
         t += dt
     assert released_at is not None, "no release hold"
-    return [e.payload for e in events if isinstance(e.payload, GatePaused) and e.phase == "release"]
+    return events
 
 
-def test_a_load_resting_within_the_placement_tolerance_is_released() -> None:
-    """3.7 cm off: beyond the 3 cm gate tolerance, within the target's 5 cm."""
-    assert _release_pauses(0.037) == []
+def _gate(events: list[MissionEvent], kind: type) -> list[MissionEvent]:
+    return [e for e in events if isinstance(e.payload, kind) and e.phase == "release"]
+
+
+def _hold_start(events: list[MissionEvent]) -> float:
+    return next(e.t for e in events if isinstance(e.payload, PhaseStarted) and e.phase == "release")
+
+
+def _released(events: list[MissionEvent]) -> Released:
+    found = [e.payload for e in events if isinstance(e.payload, Released)]
+    assert len(found) == 1 and isinstance(found[0], Released)
+    return found[0]
+
+
+HOLD_S = load_example("pick-and-place").profile.dwell_time
+TIGHT_END_S = HOLD_S + PLACE_TIGHT_WAIT
+"""When the release hold's tight tolerance gives way to the whole one [s after the hold began]."""
+
+
+def test_a_load_over_the_target_is_released_at_once() -> None:
+    """1 cm off: within PLACE_TIGHT_FRACTION of the target's 5 cm: no pause."""
+    events = _release_pauses(0.01)
+    assert _gate(events, GatePaused) == []
+    assert _released(events).placement_error_m == pytest.approx(0.01, abs=1e-6)
+
+
+def test_the_release_waits_for_the_tip_over_the_target() -> None:
+    """3 cm off for 1 s (within the 5 cm, outside the tight 2 cm), then 1 cm: the hold pauses and is
+    released at 1 cm, not at 3 (over the bridge a box resting on the pad moved 1 -> 4.7 cm in the
+    second before a release at the tolerance's edge)."""
+    events = _release_pauses(lambda s: 0.03 if s < 1.0 else 0.01)
+    pauses, resumes = _gate(events, GatePaused), _gate(events, GateResumed)
+    assert len(pauses) == 1 and len(resumes) == 1
+    paused = pauses[0].payload
+    assert isinstance(paused, GatePaused)
+    assert paused.tolerance == pytest.approx(PLACE_TIGHT_FRACTION * 0.05)
+    assert resumes[0].t - _hold_start(events) == pytest.approx(1.0, abs=0.05)
+    assert _released(events).placement_error_m == pytest.approx(0.01, abs=1e-6)
+
+
+def test_a_load_resting_within_the_placement_tolerance_is_released_after_the_tight_wait() -> None:
+    """3.7 cm off for good: beyond the 3 cm gate tolerance and the tight 2 cm, within the target's
+    5 cm: held until the tight tolerance gives way, then released there (no re-placement)."""
+    events = _release_pauses(0.037)
+    resumes = _gate(events, GateResumed)
+    assert len(_gate(events, GatePaused)) == 1 and len(resumes) == 1
+    assert resumes[0].t - _hold_start(events) == pytest.approx(TIGHT_END_S, abs=0.05)
+    assert "place_lift" not in _phases(events)
+    assert _released(events).placement_error_m == pytest.approx(0.037, abs=1e-6)
 
 
 def test_a_load_outside_the_placement_tolerance_keeps_the_gate_shut() -> None:
-    pauses = _release_pauses(0.06)
-    assert len(pauses) == 1 and pauses[0].error == pytest.approx(0.06, abs=0.005)
-    assert pauses[0].tolerance == pytest.approx(0.05)
+    pauses = [e.payload for e in _gate(_release_pauses(0.06), GatePaused)]
+    assert pauses and isinstance(pauses[0], GatePaused)
+    assert pauses[0].error == pytest.approx(0.06, abs=0.005)
+    assert pauses[0].tolerance == pytest.approx(PLACE_TIGHT_FRACTION * 0.05)
 
 
 def _fly_release(offsets_y: list[float], resets: list[tuple[str, Vec3]] | None = None) -> list[MissionEvent]:
@@ -100,7 +150,7 @@ def _phases(events: list[MissionEvent]) -> list[str]:
 def test_a_load_back_within_the_tolerance_is_released_without_the_tracking_gates_margin() -> None:
     """A reading of 5.5 cm beyond the 5 cm tolerance pauses the hold; the load then resting at
     4.7 cm, inside the tolerance but outside a tracking gate's resume margin (90 %: 4.5 cm),
-    resumes it at once and is released there."""
+    resumes it as soon as the tight tolerance gives way and is released there."""
     events: list[MissionEvent] = []
     mission = load_example("pick-and-place")
     ex = MissionExecutor(mission, mission_controller(mission), 0.0, events.append)
@@ -121,7 +171,7 @@ def test_a_load_back_within_the_tolerance_is_released_without_the_tracking_gates
     pauses = [e for e in events if isinstance(e.payload, GatePaused) and e.phase == "release"]
     resumes = [e for e in events if isinstance(e.payload, GateResumed) and e.phase == "release"]
     assert len(pauses) == 1 and len(resumes) == 1
-    assert resumes[0].t == pytest.approx(hold_start + 0.2, abs=2 * dt)
+    assert resumes[0].t == pytest.approx(hold_start + TIGHT_END_S, abs=2 * dt)
     assert "place_lift" not in _phases(events)
     released = [e.payload for e in events if isinstance(e.payload, Released)]
     assert released[0].placement_error_m == pytest.approx(0.047, abs=0.002)
@@ -185,75 +235,3 @@ def test_the_release_switches_the_mass_at_the_command_not_at_a_late_acknowledgem
     released = [e for e in events if isinstance(e.payload, Released)]
     assert released[0].t == pytest.approx(sent_at + 1.0, abs=dt)
 
-
-def _fly_placing_descent(offset_y: float, settle_after_s: float | None = None,
-                         heights: dict[float, float] | None = None) -> list[MissionEvent]:
-    """The shipped example's executor on its reference, the vehicle ``offset_y`` [m] beside it
-    through the placing descent (quadrotor and link tip alike), back on it ``settle_after_s`` after
-    the descent's first gate pause (None: never); ``heights`` gets, per tick of the descent, the
-    reference's height above the descent's end [m]."""
-    events: list[MissionEvent] = []
-    mission = load_example("pick-and-place")
-    ex = MissionExecutor(mission, mission_controller(mission), 0.0, events.append)
-    dt = 1.0 / mission.control.rate_hz
-    t, released = 0.0, False
-    while t < 200.0 and not released:
-        ref = ex.reference.sample(t)
-        paused = [e.t for e in events if isinstance(e.payload, GatePaused) and e.phase == "descend_place"]
-        settled = settle_after_s is not None and paused and t >= paused[0] + settle_after_s
-        descending = ex.reference.phase.name == "descend_place"
-        if descending and heights is not None:
-            heights[t] = ref.quad_pos[0][2] - ex.reference.phase.end_pos[2]
-        off = offset_y if descending and not settled else 0.0
-        pos = add(ref.quad_pos[0], (0.0, off, 0.0))
-        action = ex.update(t, rest_state(pos, ref.link_dir[0], mission.vehicle.link_length), (0.0, 0.0, 0.0))
-        if action is not None:
-            ex.action_finished(t, ActionOutcome(action, True))
-        released = any(isinstance(e.payload, Released) for e in events)
-        t += dt
-    assert released, "no release"
-    return events
-
-
-def _descent_pauses(events: list[MissionEvent]) -> list[MissionEvent]:
-    return [e for e in events if isinstance(e.payload, GatePaused) and e.phase == "descend_place"]
-
-
-def test_the_last_centimetres_of_a_placing_descent_are_gated_on_the_tips_horizontal_error() -> None:
-    """2.6 cm beside the reference: inside the 3 cm position gate all the way down, outside half the
-    target's 5 cm placement tolerance: the descent pauses, and only in its last
-    PLACE_APPROACH_HEIGHT; back on the reference, it resumes and the load is released there."""
-    mission = load_example("pick-and-place")
-    target = mission.world.targets[0]
-    heights: dict[float, float] = {}
-    events = _fly_placing_descent(0.026, settle_after_s=1.0, heights=heights)
-    pauses = _descent_pauses(events)
-    assert len(pauses) == 1, pauses
-    paused = pauses[0].payload
-    assert isinstance(paused, GatePaused)
-    assert paused.tolerance == pytest.approx(PLACE_APPROACH_FRACTION * target.placement_tolerance)
-    assert paused.error == pytest.approx(0.026, abs=1e-6)
-    # at the first tick of the approach: the reference PLACE_APPROACH_HEIGHT above the descent's end
-    before = [h for t, h in heights.items() if t < pauses[0].t]
-    assert min(before) > PLACE_APPROACH_HEIGHT >= heights[pauses[0].t] > PLACE_APPROACH_HEIGHT - 0.002
-    resumed = [e for e in events if isinstance(e.payload, GateResumed) and e.phase == "descend_place"]
-    assert len(resumed) == 1 and resumed[0].t - pauses[0].t == pytest.approx(1.0, abs=0.05)
-    released = next(e.payload for e in events if isinstance(e.payload, Released))
-    assert isinstance(released, Released) and released.placement_error_m < 1e-6
-
-
-def test_within_half_the_placement_tolerance_the_approach_does_not_pause() -> None:
-    assert _descent_pauses(_fly_placing_descent(0.02)) == []
-
-
-def test_a_tip_that_never_settles_holds_the_approach_no_longer_than_its_wait() -> None:
-    """2.6 cm beside the reference for good: the approach's gate lets go PLACE_APPROACH_WAIT after the
-    descent's nominal end (the position gate, 2.6 < 0.9 x 3 cm, resumes it), and the release hold's
-    placement test (2.6 cm within 5 cm) releases the load."""
-    events = _fly_placing_descent(0.026)
-    start = next(e for e in events if isinstance(e.payload, PhaseStarted) and e.phase == "descend_place")
-    assert isinstance(start.payload, PhaseStarted)
-    resumed = [e for e in events if isinstance(e.payload, GateResumed) and e.phase == "descend_place"]
-    assert len(_descent_pauses(events)) == 1 and len(resumed) == 1
-    assert resumed[0].t - start.t == pytest.approx(start.payload.duration_s + PLACE_APPROACH_WAIT, abs=0.05)
-    assert not any(isinstance(e.payload, Aborted) for e in events)
