@@ -700,8 +700,8 @@ class MissionExecutor:
 
     def _gate_error(self, phase: Phase, err: float, ref: RefSample) -> tuple[float, float, float]:
         """What a gated phase's gate compares (error [m], tolerance [m], the share of the tolerance it
-        resumes at): the position
-        error against ``profile.gate_tolerance``, but in the release hold the link tip's horizontal
+        resumes at): the position error against ``profile.gate_tolerance``, but in the release hold
+        the link tip's horizontal
         distance from where the reference puts it (on the target once the link has turned to its
         release direction) against the target's ``placement_tolerance`` (the mission's own test of
         a placement): the load rests on the target there, held by friction, and the vehicle cannot

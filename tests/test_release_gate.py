@@ -20,6 +20,7 @@ from aeromanip.mission.events import (
     Released,
 )
 from aeromanip.mission.executor import (
+    PHASE_NAMES,
     PLACE_GATE_WAIT,
     PLACE_RETRIES,
     PLACE_TIGHT_FRACTION,
@@ -235,3 +236,10 @@ def test_the_release_switches_the_mass_at_the_command_not_at_a_late_acknowledgem
     released = [e for e in events if isinstance(e.payload, Released)]
     assert released[0].t == pytest.approx(sent_at + 1.0, abs=dt)
 
+
+
+def test_every_phase_the_script_starts_is_a_known_phase_name() -> None:
+    """PHASE_NAMES (what ``run --inject-fault KIND@PHASE`` accepts) covers the phases a mission with
+    a re-placement starts."""
+    names = set(_phases(_fly_release([0.06, 0.0])))
+    assert {"takeoff", "descend_place", "release", "place_lift", "land"} <= names <= PHASE_NAMES
