@@ -148,8 +148,7 @@ class FailsafeMonitor:
         h = v.backend.health()
         if h.watchdog is not None:
             return FailsafeCause.WATCHDOG, h.watchdog, ()
-        if h.takeover is not None and h.watchdog is None and (
-                h.autopilot_failsafe or h.mode in v.backend.profile.failsafe_modes):
+        if h.takeover is not None and (h.autopilot_failsafe or h.mode in v.backend.profile.failsafe_modes):
             texts = "; ".join(v.backend.statustexts_since(time.monotonic() - AUTOPILOT_TEXT_WINDOW_S))
             said = f" (it said: {texts})" if texts else ""
             return FailsafeCause.AUTOPILOT, f"autopilot failsafe: {h.takeover}{said}", (("mode", h.mode),)

@@ -239,10 +239,6 @@ class MavlinkLink:
         the ground station's heartbeat lost with the link up)."""
         self._heartbeat_stopped.set()
 
-    @property
-    def heartbeat_stopped(self) -> bool:
-        return self._heartbeat_stopped.is_set()
-
     def gcs_heartbeat(self) -> Any:
         """A ground-station HEARTBEAT (MAV_TYPE_GCS, autopilot invalid)."""
         return self.mav.heartbeat_encode(

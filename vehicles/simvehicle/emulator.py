@@ -12,7 +12,8 @@ Emulated:
 - PX4: setpoints tracked in any mode, OFFBOARD accepted only after >= 2 Hz for over a second; raw
   thrust; COM_OF_LOSS_T without a setpoint: switch to the COM_OBL_RC_ACT mode; no ground-station
   heartbeat for COM_DL_LOSS_T with NAV_DLL_ACT set: Hold (AUTO_LOITER) for COM_FAIL_ACT_T, then
-  the NAV_DLL_ACT mode (PX4's failsafe framework: "Failsafe activated: entering Hold for 5 s").
+  the NAV_DLL_ACT mode (PX4's failsafe framework: "Failsafe activated: entering Hold for 5 s";
+  flown over the bridge, real PX4 once went to the action at once, which the runner also handles).
 - Both: while one of these failsafes is in progress the HEARTBEAT's system_status is CRITICAL
   (``failsafe_active``; cleared by a commanded mode change or the disarm), as both firmwares send.
 - Both: a setpoint with the throttle ignored, a non-unit quaternion (when used) or a partial
