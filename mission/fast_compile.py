@@ -116,7 +116,8 @@ PLANT_FUNCTIONS = (
     rk4.stage15, rk4.rk4_sum15, plant.full_to_locked, plant.locked_to_full, plant.constraint_drift,
     plant.projected_onto_constraints,
     sim_world.highest_surface, turbulence.gust_step, turbulence.gust_force,
-    simulator.state_is_finite, simulator.drift_breaks_down, simulator.needs_projection, simulator.lifts_off,
+    simulator.tip_support_force, simulator.state_is_finite, simulator.drift_breaks_down, simulator.needs_projection,
+    simulator.lifts_off,
     simulator.checked_step, simulator.held_steps,
 )
 """What the held plant steps run: the simulator's inner loop and everything it calls."""

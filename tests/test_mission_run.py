@@ -18,6 +18,7 @@ from typing import Any
 import pytest
 from aeromanip.controller.vec3 import Vec3, norm
 from aeromanip.mission.events import EventKind, GatePaused, GateResumed, PhaseStarted
+from aeromanip.mission.executor import PLACE_TIGHT_FRACTION
 from aeromanip.mission.mission_file import example_names, example_text, load_example, parse_mission
 from aeromanip.mission.mission_model import Geofence
 from aeromanip.mission.sim_setup import mission_simulator, sim_world
@@ -132,10 +133,19 @@ def test_example_completes_with_every_object_placed(examples: dict[str, tuple[Fl
     # every gate pause the turbulence near the ground triggered is closed again (force3 absorbs
     # part of the gusts: the shipped seed may pass with none; the gate itself is tested below)
     assert len(f.of(EventKind.GATE_PAUSE)) == s["gate_pauses"] == len(f.of(EventKind.GATE_RESUME))
-    for g in s["gate_pause_events"]:
+    for g, paused in zip(s["gate_pause_events"], f.of(EventKind.GATE_PAUSE), strict=True):
         assert g["phase"] in ("descend_pick", "grasp", "descend_place", "release")
         assert g["end_s"] is not None and g["end_s"] > g["start_s"]
-        assert g["peak_error_m"] > f.mission.profile.gate_tolerance
+        # past the gate's tolerance: the profile's, or in the release hold the placement tolerance
+        # (its tight share at first)
+        assert isinstance(paused.payload, GatePaused)
+        tolerance = paused.payload.tolerance
+        if g["phase"] == "release":
+            placement = f.mission.target(f.mission.tasks[g["task"]].place).placement_tolerance
+            assert tolerance in (pytest.approx(PLACE_TIGHT_FRACTION * placement), placement)
+        else:
+            assert tolerance == f.mission.profile.gate_tolerance
+        assert g["peak_error_m"] > tolerance
     assert s["peak_pos_err_m"] < f.mission.safety.max_pos_err
 
 

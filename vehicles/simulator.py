@@ -16,7 +16,8 @@ The drift from the constraint set is measured after every step (``max_constraint
 ``max_velocity_constraint_drift``) and the state re-projected onto it when that drift exceeds
 1e-13 (and every 50 steps regardless).
 With a :class:`vehicles.sim_world.SimWorld` it also has a launch stand and ground to rest on, and
-a gripper that grasps the objects it can reach.
+a gripper that grasps the objects it can reach; in flight, a locked link's tip below the surface
+under it is borne by it (:func:`tip_support_force`: normal force and friction).
 
 ``dynamics`` (:class:`vehicles.dynamics.VehicleDynamics`) says how the vehicle responds: ``ideal``
 (the default, the paper's plant: the commanded thrust and rate act at once) or ``rigid_body``
@@ -82,7 +83,8 @@ JOINTS = ("locked", "actuated")
 """The joint modes. ``locked``: the link is fixed along the thrust axis; quadrotor, link and load
 are one rigid body and the torque is ignored (the paper's experiments). ``actuated``: the link
 swings on the ball joint, driven by the joint torque (the paper's model and simulation)."""
-# A surface bearing a locked link's tip in flight (advance_motors, the bridge): normal stiffness
+# A surface bearing a locked link's tip in flight (tip_support_force; advance_motors, the bridge, and
+# the ideal plant's held steps): normal stiffness
 # [N/m] and damping [N s/m] (5 mm and about critical damping under the shipped example's 17.6 N
 # and 1.8 kg), Coulomb friction coefficient, and the damping [N s/m] that regularises friction
 # below the slip speed. With less than TIP_REST_THRUST_FRACTION of the weight in vertical thrust
@@ -92,6 +94,21 @@ TIP_SUPPORT_DAMPING = 160.0
 TIP_FRICTION = 0.6
 TIP_FRICTION_DAMPING = 100.0
 TIP_REST_THRUST_FRACTION = 0.5
+
+
+def tip_support_force(depth: float, tip_vel_x: float, tip_vel_y: float, tip_vel_z: float) -> Vec3:
+    """The surface's force [N, world] on a locked link's tip ``depth`` [m] (> 0) below the surface
+    under it, moving at the given velocity [m/s]: a normal force, a stiff damped spring that never
+    pulls (TIP_SUPPORT_STIFFNESS, TIP_SUPPORT_DAMPING: 5 mm under the whole weight of the shipped
+    example), and Coulomb friction (TIP_FRICTION, regularised below a slip speed by
+    TIP_FRICTION_DAMPING) against the tip's horizontal velocity. Held over a physics step, like the
+    gusts."""
+    normal = max(0.0, TIP_SUPPORT_STIFFNESS * depth - TIP_SUPPORT_DAMPING * tip_vel_z)
+    speed = math.sqrt(tip_vel_x * tip_vel_x + tip_vel_y * tip_vel_y)
+    if speed == 0.0 or normal == 0.0:
+        return (0.0, 0.0, normal)
+    grip = min(TIP_FRICTION_DAMPING * speed, TIP_FRICTION * normal) / speed
+    return (-grip * tip_vel_x, -grip * tip_vel_y, normal)
 
 
 class SimulationDivergedError(RuntimeError):
@@ -208,8 +225,10 @@ def held_steps(
     the plain and the compiled path: per step, lift-off from rest, the ground turbulence's gust
     (``gusty``: :func:`gust_step` on three normals from ``noise`` at ``noise_index``, the force of
     :func:`gust_force` at the quadrotor's height above the surface under it, ``pads``/``pad_radius``/
-    ``ground_z``), the RK4 step, the finiteness and drift checks and the re-projection onto the
-    constraint set of :meth:`SimulatedVehicle._finish_step`. Stops early with the status of
+    ``ground_z``), with a locked link the surface's support of its tip below the surface under it
+    (:func:`tip_support_force`, added to the gust's force on the body), the RK4 step, the finiteness
+    and drift checks and the re-projection onto the constraint set of
+    :meth:`SimulatedVehicle._finish_step`. Stops early with the status of
     :class:`HeldSteps`."""
     tot = quad_mass + load_mass
     for _ in range(n):
@@ -218,6 +237,8 @@ def held_steps(
                 steps += 1
                 continue
             resting = False
+        fx = fy = fz = 0.0
+        forced = False
         if gusty:
             if noise_index + 3 > len(noise):
                 return HeldSteps(s, steps, resting, gust, noise_index, max_drift, max_velocity_drift,
@@ -225,14 +246,25 @@ def held_steps(
             gust = gust_step(gust, noise[noise_index], noise[noise_index + 1], noise[noise_index + 2], gust_decay,
                              gust_drive)
             noise_index += 3
-            force = gust_force(gust, gust_std, gust_height,
-                               s[8] - highest_surface(pads, pad_radius, s[6], s[7], ground_z))
-            if locked:
-                s = locked_step(s, h, total_thrust, quad_rate, quad_mass, load_mass, link_length, gravity, force)
+            fx, fy, fz = gust_force(gust, gust_std, gust_height,
+                                    s[8] - highest_surface(pads, pad_radius, s[6], s[7], ground_z))
+            forced = True
+        if locked:
+            depth = highest_surface(pads, pad_radius, s[0], s[1], ground_z) - s[2]
+            if depth > 0.0:
+                sx, sy, sz = tip_support_force(depth, s[3], s[4], s[5])
+                if forced:
+                    fx, fy, fz = fx + sx, fy + sy, fz + sz
+                else:
+                    fx, fy, fz = sx, sy, sz
+                forced = True
+            if forced:
+                s = locked_step(s, h, total_thrust, quad_rate, quad_mass, load_mass, link_length, gravity,
+                                (fx, fy, fz))
             else:
-                s = plant_step(s, h, total_thrust, quad_rate, link_torque, quad_mass, load_mass, gravity, force)
-        elif locked:
-            s = locked_step(s, h, total_thrust, quad_rate, quad_mass, load_mass, link_length, gravity, None)
+                s = locked_step(s, h, total_thrust, quad_rate, quad_mass, load_mass, link_length, gravity, None)
+        elif forced:
+            s = plant_step(s, h, total_thrust, quad_rate, link_torque, quad_mass, load_mass, gravity, (fx, fy, fz))
         else:
             s = plant_step(s, h, total_thrust, quad_rate, link_torque, quad_mass, load_mass, gravity, None)
         steps += 1
@@ -680,6 +712,10 @@ class SimulatedVehicle:
                     continue
                 self.resting = False
             force = self._force(t, list_to_state(self._s)) if self._force is not None else None
+            support = self._tip_support(self._s)
+            if support is not None:
+                force = support if force is None else (force[0] + support[0], force[1] + support[1],
+                                                       force[2] + support[2])
             try:
                 if locked:
                     self._s = locked_step(self._s, h, total, rate, big, small, L, g, force)
@@ -819,23 +855,14 @@ class SimulatedVehicle:
         return (s[18] * gravity, s[19] * gravity, s[20] * gravity)
 
     def _tip_support(self, s: State) -> Vec3 | None:
-        """The surface's force [N, world] on a locked link's tip below the surface under it (None
-        above it, or with an actuated joint): a normal force, a stiff damped spring that never
-        pulls (TIP_SUPPORT_STIFFNESS, TIP_SUPPORT_DAMPING: 5 mm under the whole weight of the
-        shipped example), and Coulomb friction (TIP_FRICTION, regularised below a slip speed by
-        TIP_FRICTION_DAMPING) against the tip's horizontal velocity. Held over a physics step, like
-        the gusts."""
+        """The surface's force [N, world] on a locked link's tip below the surface under it
+        (:func:`tip_support_force`; None above it, or with an actuated joint)."""
         if self.joint != "locked":
             return None
         depth = surface_height(self.world, s[0], s[1]) - s[2]
         if depth <= 0.0:
             return None
-        normal = max(0.0, TIP_SUPPORT_STIFFNESS * depth - TIP_SUPPORT_DAMPING * s[5])
-        speed = math.hypot(s[3], s[4])
-        if speed == 0.0 or normal == 0.0:
-            return (0.0, 0.0, normal)
-        grip = min(TIP_FRICTION_DAMPING * speed, TIP_FRICTION * normal) / speed
-        return (-grip * s[3], -grip * s[4], normal)
+        return tip_support_force(depth, s[3], s[4], s[5])
 
     def _tip_supported(self) -> bool:
         """Whether a link tip touching a surface is borne by it while the vehicle flies (a locked

@@ -1,0 +1,128 @@
+"""The built-in simulator's ideal plant bears a locked link's tip on the surface under it
+(``tip_support_force``, the same contact as the bridge's rigid body): a gripper pressed on a box
+or a held box pushed onto the ground is carried by it, not sunk through it, and friction holds
+the tip where it touches. Plain and compiled held steps stay bit-identical with the contact."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import pytest
+from aeromanip.controller.heading import attitude_from
+from aeromanip.controller.types import Command, VehicleState
+from aeromanip.controller.vec3 import ZERO, Vec3
+from aeromanip.mission.fast_compile import fast_path, numba_available
+from aeromanip.mission.mission_file import load_example
+from aeromanip.mission.perturbations import nominal_truth, truth_simulator
+from aeromanip.mission.runner import run_mission
+from aeromanip.mission.sim_setup import mission_simulator
+from aeromanip.vehicles.sim_world import surface_height
+from aeromanip.vehicles.simulator import TIP_FRICTION, TIP_SUPPORT_STIFFNESS, SimulatedVehicle, tip_support_force
+
+H = 0.001
+
+
+def _over_the_box(tip_height: float, load_vel: Vec3 = ZERO, fast: bool = False) -> SimulatedVehicle:
+    """The shipped example's built-in simulator (ideal plant, locked link, no gusts) in the air, the
+    tip ``tip_height`` [m] above the box's top (its pad), level, both bodies at ``load_vel``."""
+    mission = load_example("pick-and-place")
+    box = mission.world.objects[0].position
+    length = mission.vehicle.link_length
+    tip = (box[0], box[1], box[2] + tip_height)
+    start = VehicleState((tip[0], tip[1], tip[2] + length), load_vel, tip, load_vel,
+                         attitude_from((0.0, 0.0, 1.0), 0.0))
+    sim = mission_simulator(mission, turbulence=False, initial=start, fast=fast)
+    sim.resting = False
+    return sim
+
+
+def _weight(sim: SimulatedVehicle) -> float:
+    vehicle = sim.plant.vehicle
+    return vehicle.total_mass * vehicle.gravity
+
+
+def _thrust(sim: SimulatedVehicle, fraction: float) -> Command:
+    """The command whose true thrust (with the plant's disturbance b) is ``fraction`` of the weight."""
+    return Command(fraction * _weight(sim) - sim.plant.thrust_disturbance, ZERO, ZERO)
+
+
+def _depth(sim: SimulatedVehicle) -> float:
+    tip = sim.true_state().load_pos
+    return surface_height(sim.world, tip[0], tip[1]) - tip[2]
+
+
+def test_the_support_pushes_up_never_pulls_and_its_friction_opposes_the_slip() -> None:
+    assert tip_support_force(0.002, 0.0, 0.0, 0.0) == (0.0, 0.0, 0.002 * TIP_SUPPORT_STIFFNESS)
+    assert tip_support_force(0.001, 0.0, 0.0, 1.0) == (0.0, 0.0, 0.0)  # leaving fast: no pull
+    fx, fy, fz = tip_support_force(0.005, 0.3, -0.4, 0.0)
+    assert fz > 0.0
+    assert fx < 0.0 < fy and fx * -0.4 == pytest.approx(fy * 0.3)  # against the slip
+    assert math.hypot(fx, fy) == pytest.approx(TIP_FRICTION * fz)  # sliding: Coulomb
+
+
+@pytest.mark.parametrize("fraction", [0.9, 0.5])
+def test_a_tip_pressed_on_a_surface_settles_on_its_spring(fraction: float) -> None:
+    """Thrust short of the weight by (1 - fraction): the surface carries the rest, the tip comes
+    to rest the spring's static deflection into it, where without the contact it fell through."""
+    sim = _over_the_box(0.02)
+    weight = _weight(sim)
+    sim.apply(_thrust(sim, fraction))
+    sim.advance(3.0)
+    assert _depth(sim) == pytest.approx((1.0 - fraction) * weight / TIP_SUPPORT_STIFFNESS, rel=1e-3)
+    assert math.hypot(*sim.true_state().load_vel) < 1e-4
+
+
+def test_a_tip_above_every_surface_feels_no_support() -> None:
+    sim = _over_the_box(0.5)
+    sim.apply(_thrust(sim, 1.0))
+    sim.advance(1.0)  # a hover is a hover: exactly the weight, no contact
+    assert sim.true_state().load_pos[2] == pytest.approx(0.6, abs=1e-9)
+
+
+def test_friction_only_ever_slows_a_tip_sliding_on_a_surface() -> None:
+    """Level, thrust vertical: the only horizontal force is the friction, so the tip's horizontal
+    speed never grows and the tip stops within the slide Coulomb friction allows."""
+    sim = _over_the_box(0.0, (0.2, 0.0, 0.0))
+    sim.apply(_thrust(sim, 0.5))
+    speeds = []
+    for _ in range(1000):
+        sim.advance(H)
+        speeds.append(math.hypot(*sim.true_state().load_vel[:2]))
+    assert all(b <= a + 1e-15 for a, b in zip(speeds, speeds[1:], strict=False))
+    assert speeds[-1] < 1e-6
+    slide = sim.true_state().load_pos[0] - sim.world.objects[0].position[0]
+    assert 0.0 < slide < 0.2**2 / (2.0 * TIP_FRICTION * 9.81 * 0.5) * 1.5
+
+
+@pytest.mark.skipif(not numba_available(), reason="numba is not installed")
+def test_the_compiled_held_steps_bear_the_tip_bit_for_bit_as_the_plain_ones() -> None:
+    plain, compiled = _over_the_box(0.01, (0.05, -0.02, -0.1)), _over_the_box(0.01, (0.05, -0.02, -0.1), fast=True)
+    assert fast_path()  # compiled (cached on disk after the first run)
+    for sim in (plain, compiled):
+        sim.apply(Command(0.8 * _weight(sim), (0.1, -0.05, 0.0), ZERO))
+        sim.advance(0.5)
+    assert _depth(plain) > 0.0  # in contact at the end
+    assert plain.true_state() == compiled.true_state()
+
+
+@pytest.mark.slow
+def test_a_box_heavier_than_declared_is_carried_by_the_ground_at_the_grasp_and_placed() -> None:
+    """30 % heavier than declared: the grasp's mass switch is short by 0.9 N, the vehicle sags
+    until the estimate has learnt it; the held box rests on the ground meanwhile (its bottom a few
+    mm into it), where it had sunk 15 cm through it into the fence's floor."""
+    mission = load_example("pick-and-place")
+    truth = nominal_truth(mission).with_object("box", lambda o: replace(o, mass=o.mass * 1.3))
+    sim = truth_simulator(mission, truth, 1)
+    deepest = [0.0]
+    advance = sim.advance
+
+    def watched(duration: float) -> None:
+        advance(duration)
+        deepest[0] = max(deepest[0], _depth(sim))
+
+    sim.advance = watched  # type: ignore[method-assign]
+    result = run_mission(mission, sim, seed=1)
+    assert result.summary["outcome"] == "success"
+    box_weight_short = 0.3 * 0.3 * 9.81
+    assert 0.0 < deepest[0] < 2.0 * box_weight_short / TIP_SUPPORT_STIFFNESS + 0.005
