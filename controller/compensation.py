@@ -12,9 +12,10 @@ disturbs the rate loop, and the state arrives ``state_delay`` seconds old. With 
    pending commands), and the command still held over the hold interval;
 2. lets the law run on that predicted state, with the reference at that moment;
 3. *leads*: turns the law's thrust and rate into the commands that make the modelled response
-   reach them at the end of the hold interval (the exact inverse of each response over one hold
-   interval: for a first-order lag ``(y* - a y)/(1 - a)``, ``a = e^{-T/tau}``), within the
-   vehicle's limits.
+   follow them as a first-order lag of ``lead_time_constant`` (the inverse of each response over
+   one hold interval towards the shaped target ``y + (1 - e^{-T/tau_f}) (y* - y)``; with
+   ``tau_f = 0`` the exact inverse, for a first-order lag ``(y* - a y)/(1 - a)``,
+   ``a = e^{-T/tau}``), within the vehicle's limits.
 
 With nothing configured (:attr:`CompensationParams.active` False) every function here returns its
 input unchanged. The stage is pure: the caller keeps its memory (:class:`CompensationMemory`, the
@@ -52,6 +53,12 @@ from aeromanip.controller.predictor import (
 from aeromanip.controller.transforms import DecoupledCoords, PlantCoords, decoupled_to_plant, plant_to_decoupled
 from aeromanip.controller.types import Command, DistEst, VehicleState
 from aeromanip.controller.vec3 import ZERO, Mat3, Vec3, matTvec, matvec, norm, scale
+
+DEFAULT_LEAD_TIME_CONSTANT = 0.01
+"""The lead's shaped response [s] by default (compensation.md §5). On the iris preset (its
+motion-capture noise; the shipped pick-and-place, seed 3, the transport at cruise) the exact
+inverse (0) sent commanded rates spread 0.221 rad/s against the uncompensated loop's 0.045 and
+tracked worse than no compensation (12.4 against 8.9 mm rms); 10 ms: 0.069 rad/s, 5.8 mm."""
 
 CHANNELS = ("roll_rate", "pitch_rate", "yaw_rate", "thrust", "roll_torque", "pitch_torque")
 """The modelled channels, in the order of :attr:`VehicleResponse.channels` (their indices:
@@ -123,8 +130,11 @@ class VehicleResponse:
 class CompensationParams:
     """The stage's configuration: the vehicle's response, whether to predict over the hold
     interval (to the instant the held command is meant for, compensation.md §4), the vehicle's
-    limits (thrust [N], norm of the rate [rad/s]) the led commands stay within, and the
-    predictor's largest integration step [s]."""
+    limits (thrust [N], norm of the rate [rad/s]) the led commands stay within, the predictor's
+    largest integration step [s], and ``lead_time_constant`` [s]: the first-order response the
+    lead shapes the thrust and the roll/pitch rate into (compensation.md §5; 0: the exact
+    one-period inverse, which multiplies the sensing noise by 1/(1 - e^{-T/tau})).
+    """
 
     response: VehicleResponse = field(default_factory=VehicleResponse)
     predict_hold: bool = False
@@ -132,6 +142,7 @@ class CompensationParams:
     thrust_max: float = math.inf
     max_rate: float = math.inf
     max_step: float = 0.005
+    lead_time_constant: float = DEFAULT_LEAD_TIME_CONSTANT
 
     def __post_init__(self) -> None:
         require_non_negative("thrust_min", self.thrust_min)
@@ -141,6 +152,7 @@ class CompensationParams:
         if not self.max_rate > 0.0:
             raise ParameterError("max_rate", f"expected a positive number, got {self.max_rate}")
         require_positive("max_step", self.max_step)
+        require_non_negative("lead_time_constant", self.lead_time_constant)
 
     @property
     def active(self) -> bool:
@@ -321,7 +333,7 @@ class Compensator:
         if response.thrust is not None:
             z = prediction.effect_modes[THRUST]
             assert z is not None
-            thrust = response.thrust.held_input_for(z, thrust, T)
+            thrust = response.thrust.held_input_for(z, self._shaped(response.thrust, z, thrust), T)
         thrust = min(max(thrust, p.thrust_min), p.thrust_max)
         if torque is None:
             torque = law.link_torque
@@ -377,8 +389,18 @@ class Compensator:
             if model is None or z is None or axis == YAW:
                 body.append(target)
             else:
-                body.append(model.held_input_for(z, target, T))
+                body.append(model.held_input_for(z, self._shaped(model, z, target), T))
         return matvec(prediction.attitude_hold, (body[0], body[1], body[2]))
+
+    def _shaped(self, model: LinearResponse, z: Modes, target: float) -> float:
+        """Where the lead brings ``model``'s output by the end of one control period from the state
+        ``z``: the law's ``target`` followed as a first-order lag of ``lead_time_constant``,
+        ``y + (1 - e^{-T/tau_f}) (target - y)`` (the target itself with ``tau_f = 0``)."""
+        tau = self.params.lead_time_constant
+        if tau == 0.0:
+            return target
+        y = model.output(z)
+        return y + (1.0 - math.exp(-self.period / tau)) * (target - y)
 
 
 # -- the history ----------------------------------------------------------------------------------

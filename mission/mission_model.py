@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from aeromanip.controller.compensation import DEFAULT_LEAD_TIME_CONSTANT
 from aeromanip.controller.params import Gains, VehicleParams
 from aeromanip.controller.vec3 import E3, Vec3, axpy
 from aeromanip.mission.yaml_source import key
@@ -230,7 +231,9 @@ class ControlSpec:
     responses, state_delay: age of the reported state [s] (>= 0; 0: none), predict_hold: run the
     law on the state predicted to the instant the held command is meant for; what the
     compensation stage compensates (controller/compensation.md; all zero and false: off).
-    ``aeromanip replay identify LOG`` estimates them from a flight.
+    ``aeromanip replay identify LOG`` estimates them from a flight. lead_time_constant: the
+    first-order response [s] the stage's lead shapes the thrust and rate into (0: the exact
+    one-period inverse; compensation.md §5), with these keys or ``--compensate``.
     """
 
     rate_hz: float = key("number", positive=True, unit="Hz")
@@ -240,6 +243,7 @@ class ControlSpec:
     thrust_lag: float = key("number", 0.0, non_negative=True, unit="s")
     state_delay: float = key("number", 0.0, non_negative=True, unit="s")
     predict_hold: bool = key("boolean", False)
+    lead_time_constant: float = key("number", DEFAULT_LEAD_TIME_CONSTANT, non_negative=True, unit="s")
 
     @property
     def period(self) -> float:

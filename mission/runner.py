@@ -30,14 +30,16 @@ def mission_controller(mission: Mission, fast: bool = False) -> DecoupledControl
 def mission_compensation(mission: Mission, response: VehicleResponse | None = None) -> CompensationParams:
     """The compensation stage of a mission: the first-order lags, state delay and hold prediction
     of its ``control`` section, or ``response`` (an identified vehicle, ``--compensate``) with the
-    hold prediction; within the vehicle's thrust and rate limits."""
+    hold prediction; within the vehicle's thrust and rate limits, led with the section's
+    ``lead_time_constant``."""
     c, v = mission.control, mission.vehicle
     if response is None:
         response = VehicleResponse.first_order(c.rate_lag, c.thrust_lag, c.state_delay)
         hold = c.predict_hold
     else:
         hold = True
-    return CompensationParams(response, hold, v.thrust_min, v.thrust_max, v.max_rate)
+    return CompensationParams(response, hold, v.thrust_min, v.thrust_max, v.max_rate,
+                              lead_time_constant=c.lead_time_constant)
 
 
 @dataclass(frozen=True)

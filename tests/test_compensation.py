@@ -1,5 +1,6 @@
 """The compensation stage (controller/compensation.py, controller/compensation.md): the predictor
-exact on the model it assumes, the lead the exact inverse of a response over one hold interval,
+exact on the model it assumes, the lead the exact inverse of a response over one hold interval
+(towards its target shaped into a first-order lag of ``lead_time_constant``),
 the identity when nothing is configured, the vehicle's limits, and the Fig. 2 closed loop on a
 vehicle that applies its commands at once (the zero-order hold compensated)."""
 
@@ -21,6 +22,7 @@ from aeromanip.controller.compensation import (
 from aeromanip.controller.heading import attitude_from
 from aeromanip.controller.linear_response import LinearResponse
 from aeromanip.controller.params import ParameterError
+from aeromanip.controller.predictor import THRUST
 from aeromanip.controller.types import Command, VehicleState
 from aeromanip.controller.vec3 import E3, ZERO
 from aeromanip.mission.loop import LoopTiming, compensated_tick, control_tick
@@ -210,6 +212,39 @@ def test_the_lead_stays_within_the_limits() -> None:
     assert led.quad_rate[0] / led.quad_rate[1] == pytest.approx(0.4 / 0.3)
     low = stage.lead(pred, Command(1.0, ZERO))
     assert low.thrust == 5.0
+
+
+THRUST_LAG = 0.0176
+
+
+@pytest.mark.parametrize("lead_time_constant", [0.0, 0.005, 0.01, THRUST_LAG, 0.05])
+def test_the_lead_shapes_the_response_into_a_lag_of_its_time_constant(lead_time_constant: float) -> None:
+    """From the state the response is in when the command acts, the led thrust held over one
+    period moves the modelled response the share 1 - e^{-T/tau_f} of the way to the law's thrust
+    (all of it with tau_f = 0, the exact inverse); shaping it into the vehicle's own lag leads
+    nothing (the law's command goes out as it is), a slower one damps it."""
+    params = CompensationParams(VehicleResponse.first_order(0.0, THRUST_LAG), True,
+                                lead_time_constant=lead_time_constant)
+    stage = Compensator(params, PERIOD, PERIOD)
+    state = fig2_initial()
+    pred = stage.predict(None, state, 0.0, PAPER, False, 0.0)
+    memory = stage.remember(None, pred, Command(17.5, ZERO))
+    pred = stage.predict(memory, state, PERIOD, PAPER, False, 0.0)
+    model, z = params.response.thrust, pred.effect_modes[THRUST]
+    assert model is not None and z is not None
+    before = model.output(z)
+    led = stage.lead(pred, Command(18.5, ZERO)).thrust
+    after = model.output(model.advance(z, led, PERIOD))
+    share = 1.0 if lead_time_constant == 0.0 else 1.0 - math.exp(-PERIOD / lead_time_constant)
+    assert after == pytest.approx(before + share * (18.5 - before), abs=1e-9)
+    if lead_time_constant == THRUST_LAG:
+        assert led == pytest.approx(18.5, abs=1e-9)
+    assert (led > 18.5) == (0.0 <= lead_time_constant < THRUST_LAG)
+
+
+def test_a_negative_lead_time_constant_is_refused() -> None:
+    with pytest.raises(ParameterError, match="lead_time_constant"):
+        CompensationParams(lead_time_constant=-0.01)
 
 
 # --- nothing configured ----------------------------------------------------------------------------------

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
-from aeromanip.controller.compensation import CompensationParams
+from aeromanip.controller.compensation import DEFAULT_LEAD_TIME_CONSTANT, CompensationParams
 from aeromanip.controller.params import ParameterError
 from aeromanip.logs.errors import LogError
 from aeromanip.logs.live import DEFAULT_HOST, DEFAULT_PORT, LiveView, LiveViewError
@@ -74,6 +74,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
         raise UserError(f"{sc.name}: control continuous: {problem}")
     if not args.compensate_time_scale > 0.0:
         raise UserError(f"--compensate-time-scale: expected a positive factor, got {args.compensate_time_scale}")
+    if not args.lead_time_constant >= 0.0:
+        raise UserError(f"--lead-time-constant: expected a time >= 0 s, got {args.lead_time_constant}")
     if args.compensate:
         if sc.control_rate is None:
             raise UserError("--compensate: needs a sampled control rate (--control HZ): the continuous closed loop "
@@ -83,9 +85,12 @@ def cmd_sim(args: argparse.Namespace) -> int:
             print(f"compensation: every time constant, dead time and the delay {args.compensate_time_scale:g} times "
                   "the identified (a model that is wrong by that factor)")
             response = response.with_time_scale(args.compensate_time_scale)
-        sc = replace(sc, compensation=CompensationParams(response, predict_hold=True))
+        sc = replace(sc, compensation=CompensationParams(response, predict_hold=True,
+                                                         lead_time_constant=args.lead_time_constant))
     elif args.compensate_time_scale != 1.0:
         raise UserError("--compensate-time-scale: only with --compensate")
+    elif args.lead_time_constant != DEFAULT_LEAD_TIME_CONSTANT:
+        raise UserError("--lead-time-constant: only with --compensate")
     mode = "continuous" if sc.control_rate is None else f"sampled at {sc.control_rate:g} Hz"
     if sc.torque_rate is not None:
         mode += f", torque at {sc.torque_rate:g} Hz"
@@ -299,6 +304,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compensate-time-scale", type=float, default=1.0, metavar="FACTOR",
                    help="with --compensate: scale every identified time constant, dead time and the delay by FACTOR "
                         "(e.g. 0.7 or 1.3: how the compensation degrades when its model is wrong)")
+    p.add_argument("--lead-time-constant", type=float, default=DEFAULT_LEAD_TIME_CONSTANT, metavar="S",
+                   help="with --compensate: the first-order response the lead shapes thrust and rate into "
+                        f"(default {DEFAULT_LEAD_TIME_CONSTANT:g} s; 0: the exact one-period inverse)")
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("run", help="fly a pick-and-place mission (built-in simulator by default)")
