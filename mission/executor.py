@@ -100,6 +100,11 @@ LIFT_CHECK_GRIPPER_WAIT = 0.35
 LIFTOFF_WAIT = 30.0
 # Peak deceleration [m/s^2] of the take-off reference that starts at the lift-off velocity.
 LAUNCH_BRAKE_ACC = 3.0
+# The lift-off acceleration the take-off reference starts with is the reported velocity's change
+# over at least this long before the lift-off [s] (the ground phase has cut its thrust by then:
+# ArduCopter SITL was handed over at 1.2 m/s decelerating ~1.3 m/s^2; a reference starting at zero
+# acceleration left it 5.4 cm below it 1 s later).
+LAUNCH_ACC_WINDOW = 0.1
 # A mission that has not ended after this many seconds beyond its nominal length is aborted.
 MISSION_OVERRUN_LIMIT = 300.0
 # How far below the ground the link tip may be reported before it counts as leaving the geofence
@@ -256,6 +261,15 @@ class PendingGrasp:
     switched: bool = False
 
 
+
+def liftoff_acceleration(samples: deque[tuple[float, Vec3]], t: float, velocity: Vec3) -> Vec3:
+    """The acceleration [m/s^2] at lift-off (tick ``t``, reported ``velocity``): the velocity's change
+    since the newest of ``samples`` (t, velocity) at least LAUNCH_ACC_WINDOW older; zero without one."""
+    for ts, vs in reversed(samples):
+        if t - ts >= LAUNCH_ACC_WINDOW:
+            return scale(1.0 / (t - ts), sub(velocity, vs))
+    return ZERO
+
 class MissionExecutor:
     """The mission's state machine, as the loop's director (:class:`aeromanip.mission.loop.Director`):
     call :meth:`update` at every control tick with the state at the tick and carry out the action
@@ -275,6 +289,9 @@ class MissionExecutor:
         ("liftoff") until :meth:`lifted_off`, then the take-off starts where the vehicle is, at
         its velocity (:func:`aeromanip.mission.trajectory.launch`)."""
         self._liftoff_state: VehicleState | None = None
+        self._liftoff_acc: Vec3 = ZERO
+        self._ground_velocities: deque[tuple[float, Vec3]] = deque(maxlen=64)
+        """(t, reported velocity) of the last ticks of the "liftoff" wait."""
         self.gripper_reports_state = gripper_reports_state
         """Whether a grasp's outcome says the gripper has closed (else only that it accepted)."""
         self.vertical_dist_est = 0.0
@@ -338,7 +355,7 @@ class MissionExecutor:
         """The take-off from the lift-off state (position and velocity) to ``end``."""
         st = self._liftoff_state
         assert st is not None
-        path = launch(st.quad_pos, st.quad_vel, end, speed, LAUNCH_BRAKE_ACC)
+        path = launch(st.quad_pos, st.quad_vel, end, speed, LAUNCH_BRAKE_ACC, self._liftoff_acc)
         dir_path = self._direction(phase_dir, path.duration)
         phase = Phase("takeoff", None, path, dir_path, path.duration)
         self._pos, self._dir = end, phase.end_dir
@@ -564,6 +581,7 @@ class MissionExecutor:
         if self.reference.phase.name != "liftoff" or self._aborting:
             return
         self._liftoff_state = state
+        self._liftoff_acc = liftoff_acceleration(self._ground_velocities, t, state.quad_vel)
         self.emit(t, "liftoff", None, LiftedOff(t - self._phase_started, state.quad_pos, state.quad_vel))
         self._next_phase(t)
 
@@ -653,6 +671,8 @@ class MissionExecutor:
         liftoff = self.reference.phase.name == "liftoff"
         if not liftoff:
             prog.peak_pos_err_m = max(prog.peak_pos_err_m, err)
+        else:
+            self._ground_velocities.append((t, state.quad_vel))
         if not self._aborting:
             reason = self._safety(state, math.hypot(state.quad_pos[0] - ref.quad_pos[0][0],
                                                     state.quad_pos[1] - ref.quad_pos[0][1]) if liftoff else err,

@@ -82,19 +82,31 @@ def septic_integral(u: float) -> float:
     return u**5 * (7.0 - 14.0 * u + 10.0 * u * u - 2.5 * u**3)
 
 
+def launch_blend(w: float) -> tuple[float, float, float, float]:
+    """(G, g, g', g'') at ``w`` in [0, 1] of ``g(w) = w (1 + 3w) (1 - w)^3 = w - 6w^3 + 8w^4 - 3w^5``
+    and its integral ``G`` from 0: the shape that carries a launch's initial acceleration away
+    (``g(0) = 0``, ``g'(0) = 1``, ``g''(0) = 0``; ``g``, ``g'``, ``g''`` all 0 at 1; ``G(1) = 1/10``)."""
+    w2 = w * w
+    w3 = w2 * w
+    return (0.5 * w2 - 1.5 * w2 * w2 + 1.6 * w2 * w3 - 0.5 * w3 * w3, w - 6.0 * w3 + 8.0 * w2 * w2 - 3.0 * w2 * w3,
+            1.0 - 18.0 * w2 + 32.0 * w3 - 15.0 * w2 * w2, -36.0 * w + 96.0 * w2 - 60.0 * w3)
+
+
 @dataclass(frozen=True)
 class Launch:
-    """A take-off that starts in motion: from ``start`` at ``velocity`` [m/s] (where the vehicle
-    was when it lifted off), the velocity falls to rest along the septic over ``brake_time``
-    (``v(t) = velocity (1 - s(t / brake_time))``: acceleration and jerk are 0 at both ends, the
-    peak deceleration is ``SEPTIC_PEAK_SPEED |velocity| / brake_time``, the braking distance
-    ``velocity brake_time / 2``), then ``climb``, a rest-to-rest segment from there. C^3 after
-    the start."""
+    """A take-off that starts in motion: from ``start`` at ``velocity`` [m/s] and ``acceleration``
+    [m/s^2] (where the vehicle was, and how it moved, when it lifted off), the velocity falls to
+    rest over ``brake_time`` as ``v(t) = velocity (1 - s(w)) + acceleration brake_time g(w)``,
+    ``w = t / brake_time`` (:func:`launch_blend`: acceleration at the start the vehicle's, jerk 0;
+    acceleration and jerk 0 at the end; with zero acceleration the peak deceleration is
+    ``SEPTIC_PEAK_SPEED |velocity| / brake_time``), then ``climb``, a rest-to-rest segment from
+    there. C^3 after the start."""
 
     start: Vec3
     velocity: Vec3
     brake_time: float
     climb: Segment
+    acceleration: Vec3 = ZERO
 
     @property
     def end(self) -> Vec3:
@@ -110,20 +122,27 @@ class Launch:
             return self.climb.derivatives(u - T)
         w = max(u, 0.0) / T
         s, s1, s2, _ = septic(w)
-        v = self.velocity
-        return (axpy(T * (w - septic_integral(w)), v, self.start), scale(1.0 - s, v), scale(-s1 / T, v),
-                scale(-s2 / (T * T), v))
+        big_g, g, g1, g2 = launch_blend(w)
+        v, a = self.velocity, self.acceleration
+        pos = axpy(T * T * big_g, a, axpy(T * (w - septic_integral(w)), v, self.start))
+        return (pos, axpy(T * g, a, scale(1.0 - s, v)), axpy(g1, a, scale(-s1 / T, v)),
+                axpy(g2 / T, a, scale(-s2 / (T * T), v)))
 
 
-def launch(start: Vec3, velocity: Vec3, end: Vec3, speed: float, brake_acc: float) -> Launch:
-    """The :class:`Launch` from ``start`` at ``velocity`` to rest at ``end``: braking at a peak
-    deceleration of ``brake_acc`` [m/s^2] (which may carry it past ``end``), then a segment at up
-    to ``speed`` [m/s]."""
+def launch(start: Vec3, velocity: Vec3, end: Vec3, speed: float, brake_acc: float,
+           acceleration: Vec3 = ZERO) -> Launch:
+    """The :class:`Launch` from ``start`` at ``velocity`` (and ``acceleration``, its norm clipped to
+    ``brake_acc``) to rest at ``end``: braking at a peak deceleration of ``brake_acc`` [m/s^2]
+    (which may carry it past ``end``), then a segment at up to ``speed`` [m/s]."""
     v = norm(velocity)
     brake = SEPTIC_PEAK_SPEED * v / brake_acc if v > 0.0 else 0.0
-    stop = axpy(brake / 2.0, velocity, start) if brake > 0.0 else start
+    acc = ZERO
+    if brake > 0.0:
+        size = norm(acceleration)
+        acc = acceleration if size <= brake_acc else scale(brake_acc / size, acceleration)
+    stop = axpy(0.1 * brake * brake, acc, axpy(brake / 2.0, velocity, start)) if brake > 0.0 else start
     climb = Segment(stop, end, segment_duration(norm(sub(end, stop)), speed))
-    return Launch(start, velocity, brake, climb)
+    return Launch(start, velocity, brake, climb, acc)
 
 
 @dataclass(frozen=True)

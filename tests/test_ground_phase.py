@@ -7,13 +7,14 @@ state."""
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable
 
 import pytest
 from aeromanip.controller.types import VehicleState
 from aeromanip.controller.vec3 import norm, sub
 from aeromanip.mission.events import LiftedOff, MissionEvent
-from aeromanip.mission.executor import LIFTOFF_WAIT, MissionExecutor, tip_fence_floor
+from aeromanip.mission.executor import LIFTOFF_WAIT, MissionExecutor, liftoff_acceleration, tip_fence_floor
 from aeromanip.mission.mission_file import load_example
 from aeromanip.mission.runner import mission_controller
 from aeromanip.vehicles.mavlink.ground_phase import (
@@ -255,6 +256,24 @@ def test_the_mission_waits_on_the_ground_then_takes_off_from_the_lift_off_state(
     assert len(lifted) == 1 and lifted[0].ground_s == pytest.approx(t) and lifted[0].velocity == lift.quad_vel
     ex.lifted_off(t + DT, lift)  # a second report changes nothing
     assert ex.reference.phase.name == "takeoff" and len([e for e in events if isinstance(e.payload, LiftedOff)]) == 1
+
+
+def test_the_take_off_starts_at_the_acceleration_the_vehicle_lifted_off_with() -> None:
+    """The ground phase cuts its thrust as the vehicle climbs: handed over decelerating, the take-off
+    reference starts with that deceleration (the reported velocity's change over LAUNCH_ACC_WINDOW),
+    not at zero acceleration, which the vehicle then lags (ArduCopter SITL: 5.4 cm below it)."""
+    ex = _executor([])
+    t, z, vz = 0.0, 0.0, 0.0
+    for k in range(200):
+        t = k * DT
+        if k >= 150:  # launched at 1.5 m/s, then braking at 1.3 m/s^2 on the cut thrust
+            vz = 1.5 - 1.3 * (k - 150) * DT
+            z += vz * DT
+        ex.update(t, _state((0.0, 0.0, z), (0.0, 0.0, vz)), (0.0, 0.0, 0.0))
+    ex.lifted_off(t, _state((0.0, 0.0, z), (0.0, 0.0, vz)))
+    acc = ex.reference.sample(t).quad_pos[2]
+    assert acc == pytest.approx((0.0, 0.0, -1.3), abs=1e-9)
+    assert liftoff_acceleration(deque([(0.0, (0.0, 0.0, 0.0))]), 0.05, (0.0, 0.0, 1.0)) == (0.0, 0.0, 0.0)
 
 
 def test_no_lift_off_within_the_wait_aborts_and_lands() -> None:

@@ -21,6 +21,7 @@ from aeromanip.mission.trajectory import (
     Segment,
     TimeWarp,
     launch,
+    launch_blend,
     segment_duration,
     septic,
     septic_integral,
@@ -328,6 +329,47 @@ def test_launch_is_c3_and_its_derivatives_match_finite_differences() -> None:
     before, after = path.derivatives(T - 1e-9), path.derivatives(T + 1e-9)
     for order in range(4):
         assert norm(sub(before[order], after[order])) < 1e-6
+
+
+def test_the_launch_blend_and_its_integral_match_their_derivatives() -> None:
+    """g(0) = 0, g'(0) = 1, g''(0) = 0; g, g', g'' vanish at 1; G' = g, g' and g'' by differences."""
+    assert launch_blend(0.0) == (0.0, 0.0, 1.0, 0.0)
+    assert launch_blend(1.0) == pytest.approx((0.1, 0.0, 0.0, 0.0), abs=1e-12)
+    h = 1e-6
+    for w in (0.1, 0.37, 0.5, 0.81):
+        lo, mid, hi = launch_blend(w - h), launch_blend(w), launch_blend(w + h)
+        for k in range(3):
+            assert (hi[k] - lo[k]) / (2 * h) == pytest.approx(mid[k + 1], abs=1e-6)
+
+
+@settings(max_examples=40, deadline=None)
+@given(vz=st.floats(0.3, 2.0), az=st.floats(-3.0, 1.0), ax=st.floats(-0.5, 0.5))
+def test_launch_starts_at_the_lift_off_acceleration_and_stays_c3(vz: float, az: float, ax: float) -> None:
+    """Started at the lift-off acceleration: the reference's acceleration at the start is the
+    vehicle's (the ground phase has cut its thrust; no jump to zero), jerk 0; it still ends at rest
+    at the target, continuous to the jerk where the brake hands over to the climb."""
+    start, vel, acc, end = (0.0, 0.0, 0.6), (0.0, 0.0, vz), (ax, 0.0, az), (0.0, 0.0, 1.0)
+    path = launch(start, vel, end, 0.15, 3.0, acc)
+    p, v, a, j = path.derivatives(0.0)
+    assert norm(sub(p, start)) < 1e-12 and norm(sub(v, vel)) < 1e-12
+    assert norm(sub(a, acc)) < 1e-12 and norm(j) < 1e-12
+    p, v, a, j = path.derivatives(path.duration)
+    assert norm(sub(p, end)) < 1e-9 and norm(v) < 1e-9 and norm(a) < 1e-9 and norm(j) < 1e-9
+    T = path.brake_time
+    before, after = path.derivatives(T - 1e-9), path.derivatives(T + 1e-9)
+    for order in range(4):  # a short brake's snap moves the jerk ~1e-6 over the 2e-9 s
+        assert norm(sub(before[order], after[order])) < 1e-5
+    h = 1e-6
+    for u in (0.1 * T, 0.5 * T, 0.9 * T):
+        d0, d1, mid = path.derivatives(u - h), path.derivatives(u + h), path.derivatives(u)
+        for order in range(3):
+            fd = tuple((b - c) / (2 * h) for c, b in zip(d0[order], d1[order], strict=True))
+            assert norm(sub(fd, mid[order + 1])) < 1e-4 * max(1.0, norm(mid[order + 1]))
+
+
+def test_a_lift_off_acceleration_beyond_the_brake_is_clipped_to_it() -> None:
+    path = launch((0.0, 0.0, 0.6), (0.0, 0.0, 1.2), (0.0, 0.0, 1.0), 0.15, 3.0, (0.0, 0.0, -12.0))
+    assert path.derivatives(0.0)[2] == pytest.approx((0.0, 0.0, -3.0))
 
 
 def test_launch_from_rest_is_the_rest_to_rest_segment() -> None:
