@@ -11,7 +11,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import pytest
 from aeromanip.controller.references import Derivs
-from aeromanip.controller.vec3 import norm, sub
+from aeromanip.controller.vec3 import norm, scale, sub
 from aeromanip.mission.trajectory import (
     DEFAULT_MAX_ACC,
     SEPTIC_PEAK_ACC,
@@ -352,7 +352,8 @@ def test_launch_starts_at_the_lift_off_acceleration_and_stays_c3(vz: float, az: 
     path = launch(start, vel, end, 0.15, 3.0, acc)
     p, v, a, j = path.derivatives(0.0)
     assert norm(sub(p, start)) < 1e-12 and norm(sub(v, vel)) < 1e-12
-    assert norm(sub(a, acc)) < 1e-12 and norm(j) < 1e-12
+    want = acc if norm(acc) <= 3.0 else scale(3.0 / norm(acc), acc)  # clipped to the brake
+    assert norm(sub(a, want)) < 1e-12 and norm(j) < 1e-12
     p, v, a, j = path.derivatives(path.duration)
     assert norm(sub(p, end)) < 1e-9 and norm(v) < 1e-9 and norm(a) < 1e-9 and norm(j) < 1e-9
     T = path.brake_time
