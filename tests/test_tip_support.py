@@ -1,7 +1,9 @@
 """The built-in simulator's ideal plant bears a locked link's tip on the surface under it
 (``tip_support_force``, the same contact as the bridge's rigid body): a gripper pressed on a box
 or a held box pushed onto the ground is carried by it, not sunk through it, and friction holds
-the tip where it touches. Plain and compiled held steps stay bit-identical with the contact."""
+the tip where it touches. Plain and compiled held steps stay bit-identical with the contact. With
+an actuated joint the force acts on the load, and the link's tension carries every external
+force along the link (the constraint's second derivative holds)."""
 
 from __future__ import annotations
 
@@ -17,8 +19,11 @@ from aeromanip.mission.mission_file import load_example
 from aeromanip.mission.perturbations import nominal_truth, truth_simulator
 from aeromanip.mission.runner import run_mission
 from aeromanip.mission.sim_setup import mission_simulator
+from aeromanip.vehicles.plant import plant_rhs
 from aeromanip.vehicles.sim_world import surface_height
 from aeromanip.vehicles.simulator import TIP_FRICTION, TIP_SUPPORT_STIFFNESS, SimulatedVehicle, tip_support_force
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 H = 0.001
 
@@ -126,3 +131,49 @@ def test_a_box_heavier_than_declared_is_carried_by_the_ground_at_the_grasp_and_p
     assert result.summary["outcome"] == "success"
     box_weight_short = 0.3 * 0.3 * 9.81
     assert 0.0 < deepest[0] < 2.0 * box_weight_short / TIP_SUPPORT_STIFFNESS + 0.005
+
+
+VEC = st.tuples(*(st.floats(-3.0, 3.0),) * 3)
+
+
+@settings(deadline=None, max_examples=200)
+@given(VEC, VEC, VEC, VEC, st.floats(0.0, 30.0))
+def test_the_tension_keeps_the_link_length_under_forces_on_either_body(
+        link: tuple[float, float, float], rel_vel: tuple[float, float, float], quad_force: Vec3, load_force: Vec3,
+        thrust: float) -> None:
+    """On the constraint set (||P - p|| = L, (V - v) perpendicular to the link), the accelerations
+    of plant_rhs satisfy n^T (V' - v') = -||V - v||^2 / L whatever the forces on the quadrotor and
+    on the load: the tension takes up their parts along the link."""
+    size = math.sqrt(sum(c * c for c in link))
+    assume(size > 0.1)
+    length = 0.35
+    n = tuple(c / size for c in link)
+    dot = sum(a * b for a, b in zip(rel_vel, n, strict=True))
+    u = tuple(a - dot * b for a, b in zip(rel_vel, n, strict=True))  # perpendicular to the link
+    load = (0.2, -0.1, 0.3)
+    quad = tuple(p + length * c for p, c in zip(load, n, strict=True))
+    vel = (0.1, 0.0, -0.2)
+    s = (*load, *vel, *quad, *(a + b for a, b in zip(vel, u, strict=True)),
+         1.0, 0.0, 0.0, 0.0, 0.9950041652780258, -0.09983341664682815, 0.0, 0.09983341664682815, 0.9950041652780258)
+    d = plant_rhs(s, thrust, (0.1, 0.2, -0.3), (0.0, 0.0, 0.0), 1.5, 0.3, 9.81, quad_force, load_force)
+    rel_acc = (d[9] - d[3], d[10] - d[4], d[11] - d[5])
+    lhs = sum(a * b for a, b in zip(n, rel_acc, strict=True))
+    assert lhs == pytest.approx(-sum(c * c for c in u) / length, abs=1e-9)
+
+
+def test_an_actuated_link_pressed_on_a_surface_rests_on_its_tip() -> None:
+    """Actuated joint, no torque, thrust short of the weight: the surface bears the load at the tip
+    (the spring's static deflection), the quadrotor above it on the link."""
+    mission = load_example("two-objects")
+    box = mission.world.objects[0].position
+    length = mission.vehicle.link_length
+    tip = (box[0], box[1], box[2] + 0.02)
+    start = VehicleState((tip[0], tip[1], tip[2] + length), ZERO, tip, ZERO, attitude_from((0.0, 0.0, 1.0), 0.0))
+    sim = mission_simulator(mission, turbulence=False, initial=start)
+    sim.resting = False
+    sim.apply(_thrust(sim, 0.9))
+    sim.advance(3.0)
+    assert _depth(sim) == pytest.approx(0.1 * _weight(sim) / TIP_SUPPORT_STIFFNESS, rel=1e-3)
+    state = sim.true_state()
+    assert math.dist(state.quad_pos, state.load_pos) == pytest.approx(length, abs=1e-9)
+    assert math.hypot(*state.quad_vel) < 1e-4

@@ -52,13 +52,18 @@ def plant_rhs(
     load_mass: float,
     gravity: float,
     external_force: Vec3 | None = None,
+    load_force: Vec3 | None = None,
 ) -> State:
     """z' = f_z(z, u_z) of spec §2 with the true thrust ``total_thrust = U + b`` [N].
 
     ``T/m = [(U + b) r^T n + (M/L)||V - v||^2]/(M + m)`` keeps the m -> 0 limit finite; the link
     length is taken as the current ||P - p|| (equal to L on the constraint set). A joint torque
     with ``load_mass == 0`` is undefined (infinite link acceleration) and raises.
-    ``external_force`` [N] acts on the quadrotor (turbulence, wind); None for none.
+    ``external_force`` [N] acts on the quadrotor (turbulence, wind), ``load_force`` [N] on the
+    load (a surface bearing it); None for none. Both enter the link's tension, which keeps the
+    link's length: ``T/m`` gains ``(F_q - (M/m) F_l)^T n/(M + m)`` (from ``n^T (V' - v') =
+    -||V - v||^2/L`` with ``M V' = (U + b) r - T n + F_q - M g e3``, ``m v' = T n + F_l - m g e3``).
+    A load force with ``load_mass == 0`` is undefined and raises.
     """
     px, py, pz, vx, vy, vz = s[0], s[1], s[2], s[3], s[4], s[5]
     Px, Py, Pz, Vx, Vy, Vz = s[6], s[7], s[8], s[9], s[10], s[11]
@@ -70,7 +75,14 @@ def plant_rhs(
     ux, uy, uz = Vx - vx, Vy - vy, Vz - vz
     big, small = quad_mass, load_mass
     tot = big + small
-    t_per_m = (total_thrust * (r02 * nx + r12 * ny + r22 * nz) + big * inv * (ux * ux + uy * uy + uz * uz)) / tot
+    pull = total_thrust * (r02 * nx + r12 * ny + r22 * nz) + big * inv * (ux * ux + uy * uy + uz * uz)
+    if external_force is not None:
+        pull += external_force[0] * nx + external_force[1] * ny + external_force[2] * nz
+    if load_force is not None:
+        if small <= 0.0:
+            raise ValueError("load_force: a force on the load needs a positive load mass")
+        pull -= big / small * (load_force[0] * nx + load_force[1] * ny + load_force[2] * nz)
+    t_per_m = pull / tot
     ab = total_thrust / big
     am = small / big * t_per_m
     # load: v' = (T/m) n + S(n) tau/(m L) - g e3 ; quad: V' = (U+b)/M r - (m/M)(T/m) n - S(n) tau/(M L) - g e3
@@ -87,6 +99,9 @@ def plant_rhs(
     if external_force is not None:
         fx, fy, fz = external_force
         aqx, aqy, aqz = aqx + fx / big, aqy + fy / big, aqz + fz / big
+    if load_force is not None:
+        lx, ly, lz = load_force
+        alx, aly, alz = alx + lx / small, aly + ly / small, alz + lz / small
     wx, wy, wz = quad_rate
     return (
         vx, vy, vz, alx, aly, alz, Vx, Vy, Vz, aqx, aqy, aqz,
@@ -124,17 +139,17 @@ def _rk4_sum_any(s: Sequence[float], k1: Sequence[float], k2: Sequence[float], k
 
 def plant_step(
     s: State, h: float, total_thrust: float, quad_rate: Vec3, link_torque: Vec3, quad_mass: float, load_mass: float,
-    gravity: float, external_force: Vec3 | None,
+    gravity: float, external_force: Vec3 | None, load_force: Vec3 | None = None,
 ) -> State:
     """One classical RK4 step of ``h`` [s] of the plant (actuated joint, :func:`plant_rhs`) holding its inputs."""
     h2 = 0.5 * h
-    k1 = plant_rhs(s, total_thrust, quad_rate, link_torque, quad_mass, load_mass, gravity, external_force)
+    k1 = plant_rhs(s, total_thrust, quad_rate, link_torque, quad_mass, load_mass, gravity, external_force, load_force)
     k2 = plant_rhs(stage21(h2, k1, s), total_thrust, quad_rate, link_torque, quad_mass, load_mass, gravity,
-                   external_force)
+                   external_force, load_force)
     k3 = plant_rhs(stage21(h2, k2, s), total_thrust, quad_rate, link_torque, quad_mass, load_mass, gravity,
-                   external_force)
+                   external_force, load_force)
     k4 = plant_rhs(stage21(h, k3, s), total_thrust, quad_rate, link_torque, quad_mass, load_mass, gravity,
-                   external_force)
+                   external_force, load_force)
     return rk4_sum21(s, k1, k2, k3, k4, h / 6.0)
 
 

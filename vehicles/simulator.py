@@ -177,6 +177,7 @@ HELD_NEED_NOISE = 1
 HELD_NOT_FINITE = 2
 HELD_DRIFTED = 3
 _NO_NOISE = np.zeros(0)
+_NO_PADS = np.zeros((0, 3))
 
 
 class HeldStepper(Protocol):
@@ -225,8 +226,9 @@ def held_steps(
     the plain and the compiled path: per step, lift-off from rest, the ground turbulence's gust
     (``gusty``: :func:`gust_step` on three normals from ``noise`` at ``noise_index``, the force of
     :func:`gust_force` at the quadrotor's height above the surface under it, ``pads``/``pad_radius``/
-    ``ground_z``), with a locked link the surface's support of its tip below the surface under it
-    (:func:`tip_support_force`, added to the gust's force on the body), the RK4 step, the finiteness
+    ``ground_z``), the surface's support of the link's tip below the surface under it
+    (:func:`tip_support_force`: with a locked link added to the gust's force on the body, with an
+    actuated one a force on the load), the RK4 step, the finiteness
     and drift checks and the re-projection onto the constraint set of
     :meth:`SimulatedVehicle._finish_step`. Stops early with the status of
     :class:`HeldSteps`."""
@@ -263,10 +265,20 @@ def held_steps(
                                 (fx, fy, fz))
             else:
                 s = locked_step(s, h, total_thrust, quad_rate, quad_mass, load_mass, link_length, gravity, None)
-        elif forced:
-            s = plant_step(s, h, total_thrust, quad_rate, link_torque, quad_mass, load_mass, gravity, (fx, fy, fz))
         else:
-            s = plant_step(s, h, total_thrust, quad_rate, link_torque, quad_mass, load_mass, gravity, None)
+            depth = highest_surface(pads, pad_radius, s[0], s[1], ground_z) - s[2]
+            if depth > 0.0 and load_mass > 0.0:  # the surface bears the load at the tip
+                support = tip_support_force(depth, s[3], s[4], s[5])
+                if forced:
+                    s = plant_step(s, h, total_thrust, quad_rate, link_torque, quad_mass, load_mass, gravity,
+                                   (fx, fy, fz), support)
+                else:
+                    s = plant_step(s, h, total_thrust, quad_rate, link_torque, quad_mass, load_mass, gravity, None,
+                                   support)
+            elif forced:
+                s = plant_step(s, h, total_thrust, quad_rate, link_torque, quad_mass, load_mass, gravity, (fx, fy, fz))
+            else:
+                s = plant_step(s, h, total_thrust, quad_rate, link_torque, quad_mass, load_mass, gravity, None)
         steps += 1
         s, status, d, max_drift, max_velocity_drift = checked_step(s, steps, quad_mass, load_mass, link_length,
                                                                    max_drift, max_velocity_drift)
@@ -369,6 +381,8 @@ class SimulatedVehicle:
         self._cmd = Command(0.0, ZERO, ZERO)
         self._force = external_force
         self.world = world if world is not None else SimWorld()
+        self._surfaces = world is not None
+        """Whether the surfaces of the world bear the link's tip in flight (no world: free flight)."""
         self._objects = ObjectStates({o.name: o.position for o in self.world.objects})
         self.resting = resting
         self.limits = limits
@@ -648,6 +662,9 @@ class SimulatedVehicle:
         compiled = kernel is not held_steps
         world = turbulence.world if turbulence is not None else self.world
         pads = self._pads_array(world) if compiled else world.pads
+        ground_z = world.ground_z
+        if turbulence is None and not self._surfaces:  # free flight: nothing under the tip
+            pads, ground_z = (_NO_PADS if compiled else ()), -math.inf
         left = n
         while left > 0:
             noise: Any = _NO_NOISE if compiled else []
@@ -661,7 +678,7 @@ class SimulatedVehicle:
                 out = kernel(self._s, left, self.physics_step, start, self.resting, total, cmd.quad_rate,
                              cmd.link_torque, veh.quad_mass, veh.load_mass, veh.link_length, veh.gravity, locked,
                              turbulence is not None, gust, noise, index, decay, drive, std, height, pads,
-                             world.pad_radius, world.ground_z, self.max_constraint_drift,
+                             world.pad_radius, ground_z, self.max_constraint_drift,
                              self.max_velocity_constraint_drift)
             except (ZeroDivisionError, OverflowError):
                 if left == 1 and not compiled:
@@ -712,15 +729,16 @@ class SimulatedVehicle:
                     continue
                 self.resting = False
             force = self._force(t, list_to_state(self._s)) if self._force is not None else None
-            support = self._tip_support(self._s)
-            if support is not None:
+            support = self._surface_force(self._s)
+            if support is not None and locked:
                 force = support if force is None else (force[0] + support[0], force[1] + support[1],
                                                        force[2] + support[2])
             try:
                 if locked:
                     self._s = locked_step(self._s, h, total, rate, big, small, L, g, force)
                 else:
-                    self._s = plant_step(self._s, h, total, rate, torque, big, small, g, force)
+                    self._s = plant_step(self._s, h, total, rate, torque, big, small, g, force,
+                                         support if small > 0.0 else None)
             except (ZeroDivisionError, OverflowError):
                 self._t = t
                 raise SimulationDivergedError(t, "the link collapsed (zero length) or a value overflowed") from None
@@ -856,8 +874,13 @@ class SimulatedVehicle:
 
     def _tip_support(self, s: State) -> Vec3 | None:
         """The surface's force [N, world] on a locked link's tip below the surface under it
-        (:func:`tip_support_force`; None above it, or with an actuated joint)."""
-        if self.joint != "locked":
+        (:meth:`_surface_force`; None above it, or with an actuated joint)."""
+        return self._surface_force(s) if self.joint == "locked" else None
+
+    def _surface_force(self, s: State) -> Vec3 | None:
+        """The surface's force [N, world] on the link's tip below the surface under it
+        (:func:`tip_support_force`; None above it, and in free flight)."""
+        if not self._surfaces:
             return None
         depth = surface_height(self.world, s[0], s[1]) - s[2]
         if depth <= 0.0:
