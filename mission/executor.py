@@ -261,7 +261,6 @@ class PendingGrasp:
     switched: bool = False
 
 
-
 def liftoff_acceleration(samples: deque[tuple[float, Vec3]], t: float, velocity: Vec3) -> Vec3:
     """The acceleration [m/s^2] at lift-off (tick ``t``, reported ``velocity``): the velocity's change
     since the newest of ``samples`` (t, velocity) at least LAUNCH_ACC_WINDOW older; zero without one."""
@@ -269,6 +268,7 @@ def liftoff_acceleration(samples: deque[tuple[float, Vec3]], t: float, velocity:
         if t - ts >= LAUNCH_ACC_WINDOW:
             return scale(1.0 / (t - ts), sub(velocity, vs))
     return ZERO
+
 
 class MissionExecutor:
     """The mission's state machine, as the loop's director (:class:`aeromanip.mission.loop.Director`):
@@ -287,7 +287,7 @@ class MissionExecutor:
         self.ground_phase = ground_phase
         """The vehicle takes off through a ground phase of its own: the script waits at home
         ("liftoff") until :meth:`lifted_off`, then the take-off starts where the vehicle is, at
-        its velocity (:func:`aeromanip.mission.trajectory.launch`)."""
+        its velocity and acceleration (:func:`aeromanip.mission.trajectory.launch`)."""
         self._liftoff_state: VehicleState | None = None
         self._liftoff_acc: Vec3 = ZERO
         self._ground_velocities: deque[tuple[float, Vec3]] = deque(maxlen=64)
@@ -352,7 +352,7 @@ class MissionExecutor:
         return phase
 
     def _launch(self, end: Vec3, speed: float, phase_dir: Vec3) -> Phase:
-        """The take-off from the lift-off state (position and velocity) to ``end``."""
+        """The take-off from the lift-off state (position, velocity and acceleration) to ``end``."""
         st = self._liftoff_state
         assert st is not None
         path = launch(st.quad_pos, st.quad_vel, end, speed, LAUNCH_BRAKE_ACC, self._liftoff_acc)

@@ -16,8 +16,8 @@ The drift from the constraint set is measured after every step (``max_constraint
 ``max_velocity_constraint_drift``) and the state re-projected onto it when that drift exceeds
 1e-13 (and every 50 steps regardless).
 With a :class:`vehicles.sim_world.SimWorld` it also has a launch stand and ground to rest on, and
-a gripper that grasps the objects it can reach; in flight, a locked link's tip below the surface
-under it is borne by it (:func:`tip_support_force`: normal force and friction).
+a gripper that grasps the objects it can reach; in flight, the link's tip below the surface under
+it is borne by it (:func:`tip_support_force`: normal force and friction; none in free flight).
 
 ``dynamics`` (:class:`vehicles.dynamics.VehicleDynamics`) says how the vehicle responds: ``ideal``
 (the default, the paper's plant: the commanded thrust and rate act at once) or ``rigid_body``
@@ -83,12 +83,12 @@ JOINTS = ("locked", "actuated")
 """The joint modes. ``locked``: the link is fixed along the thrust axis; quadrotor, link and load
 are one rigid body and the torque is ignored (the paper's experiments). ``actuated``: the link
 swings on the ball joint, driven by the joint torque (the paper's model and simulation)."""
-# A surface bearing a locked link's tip in flight (tip_support_force; advance_motors, the bridge, and
-# the ideal plant's held steps): normal stiffness
-# [N/m] and damping [N s/m] (5 mm and about critical damping under the shipped example's 17.6 N
-# and 1.8 kg), Coulomb friction coefficient, and the damping [N s/m] that regularises friction
-# below the slip speed. With less than TIP_REST_THRUST_FRACTION of the weight in vertical thrust
-# the tip's touch is a landing instead: the vehicle comes to rest (touch_down).
+# A surface bearing the link's tip in flight (tip_support_force: the ideal plant's held steps and
+# the rigid body flown by an autopilot, advance_motors of the bridge): normal stiffness [N/m] and
+# damping [N s/m] (5 mm and about critical damping under the shipped example's 17.6 N and 1.8 kg),
+# Coulomb friction coefficient, and the damping [N s/m] that regularises friction below the slip
+# speed. With less than TIP_REST_THRUST_FRACTION of the weight in vertical thrust the tip's touch
+# is a landing instead (advance_motors): the vehicle comes to rest (touch_down).
 TIP_SUPPORT_STIFFNESS = 3500.0
 TIP_SUPPORT_DAMPING = 160.0
 TIP_FRICTION = 0.6
@@ -97,7 +97,7 @@ TIP_REST_THRUST_FRACTION = 0.5
 
 
 def tip_support_force(depth: float, tip_vel_x: float, tip_vel_y: float, tip_vel_z: float) -> Vec3:
-    """The surface's force [N, world] on a locked link's tip ``depth`` [m] (> 0) below the surface
+    """The surface's force [N, world] on the link's tip ``depth`` [m] (> 0) below the surface
     under it, moving at the given velocity [m/s]: a normal force, a stiff damped spring that never
     pulls (TIP_SUPPORT_STIFFNESS, TIP_SUPPORT_DAMPING: 5 mm under the whole weight of the shipped
     example), and Coulomb friction (TIP_FRICTION, regularised below a slip speed by
@@ -228,10 +228,9 @@ def held_steps(
     :func:`gust_force` at the quadrotor's height above the surface under it, ``pads``/``pad_radius``/
     ``ground_z``), the surface's support of the link's tip below the surface under it
     (:func:`tip_support_force`: with a locked link added to the gust's force on the body, with an
-    actuated one a force on the load), the RK4 step, the finiteness
-    and drift checks and the re-projection onto the constraint set of
-    :meth:`SimulatedVehicle._finish_step`. Stops early with the status of
-    :class:`HeldSteps`."""
+    actuated one a force on the load; ``pads`` empty and ``ground_z`` -inf in free flight), the RK4
+    step, the finiteness and drift checks and the re-projection onto the constraint set of
+    :meth:`SimulatedVehicle._finish_step`. Stops early with the status of :class:`HeldSteps`."""
     tot = quad_mass + load_mass
     for _ in range(n):
         if resting:
@@ -768,7 +767,9 @@ class SimulatedVehicle:
     def _advance_rigid(self, n: int) -> None:
         """``advance`` with rigid_body dynamics: per physics step, the rate controller turns the
         held command (its world rate seen in the body frame, its thrust) into motor commands, the
-        motors respond and the rigid body and the plant move."""
+        motors respond and the rigid body and the plant move. No tip contact on this path (with
+        :meth:`_tip_support`, 3 of 20 iris pick-and-place runs rolled over about the tip on the
+        pad: the position law tilts the vehicle against the friction holding the tip)."""
         airframe, ctrl = self._airframe, self._rate_ctrl
         assert airframe is not None and ctrl is not None
         cmd = self._cmd
