@@ -391,6 +391,8 @@ CASES: list[tuple[str, list[Sub], str, str, str]] = [
      "descent_speed", "expected a positive number [m/s]"),
     ("zero-rate", [("  rate_hz: 200", "  rate_hz: 0")], "control.rate_hz", "rate_hz: 0",
      "expected a positive number [Hz]"),
+    ("negative-lead", [("  rate_hz: 200", "  rate_hz: 200\n  lead_time_constant: -0.01")],
+     "control.lead_time_constant", "lead_time_constant", "expected a number >= 0 [s]"),
     ("zero-max-rate", [("  max_rate: 3.0", "  max_rate: 0.0")], "vehicle.max_rate", "max_rate",
      "expected a positive number [rad/s]"),
     ("zero-capture", [("  capture_radius: 0.03", "  capture_radius: 0")], "vehicle.capture_radius",

@@ -97,6 +97,9 @@ def test_cli_writes_the_figure(tmp_path: Path) -> None:
         (["sim", "fig2", "--control", "200", "--torque-rate", "300"], "--torque-rate"),
         (["sim", "fig2", "--duration", "-1"], "--duration"),
         (["sim", "BAD"], "vehicle.quad_mass"),
+        (["sim", "fig2", "--control", "200", "--compensate", "--lead-time-constant", "-0.01"],
+         "--lead-time-constant: expected a time >= 0 s"),
+        (["sim", "fig2", "--lead-time-constant", "0.01"], "--lead-time-constant: only with --compensate"),
     ],
 )
 def test_cli_user_errors_are_one_line_without_traceback(tmp_path: Path, args: list[str], needle: str) -> None:

@@ -74,7 +74,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
         raise UserError(f"{sc.name}: control continuous: {problem}")
     if not args.compensate_time_scale > 0.0:
         raise UserError(f"--compensate-time-scale: expected a positive factor, got {args.compensate_time_scale}")
-    if not args.lead_time_constant >= 0.0:
+    if args.lead_time_constant is not None and not args.lead_time_constant >= 0.0:
         raise UserError(f"--lead-time-constant: expected a time >= 0 s, got {args.lead_time_constant}")
     if args.compensate:
         if sc.control_rate is None:
@@ -85,11 +85,11 @@ def cmd_sim(args: argparse.Namespace) -> int:
             print(f"compensation: every time constant, dead time and the delay {args.compensate_time_scale:g} times "
                   "the identified (a model that is wrong by that factor)")
             response = response.with_time_scale(args.compensate_time_scale)
-        sc = replace(sc, compensation=CompensationParams(response, predict_hold=True,
-                                                         lead_time_constant=args.lead_time_constant))
+        lead = DEFAULT_LEAD_TIME_CONSTANT if args.lead_time_constant is None else args.lead_time_constant
+        sc = replace(sc, compensation=CompensationParams(response, predict_hold=True, lead_time_constant=lead))
     elif args.compensate_time_scale != 1.0:
         raise UserError("--compensate-time-scale: only with --compensate")
-    elif args.lead_time_constant != DEFAULT_LEAD_TIME_CONSTANT:
+    elif args.lead_time_constant is not None:
         raise UserError("--lead-time-constant: only with --compensate")
     mode = "continuous" if sc.control_rate is None else f"sampled at {sc.control_rate:g} Hz"
     if sc.torque_rate is not None:
@@ -304,7 +304,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compensate-time-scale", type=float, default=1.0, metavar="FACTOR",
                    help="with --compensate: scale every identified time constant, dead time and the delay by FACTOR "
                         "(e.g. 0.7 or 1.3: how the compensation degrades when its model is wrong)")
-    p.add_argument("--lead-time-constant", type=float, default=DEFAULT_LEAD_TIME_CONSTANT, metavar="S",
+    p.add_argument("--lead-time-constant", type=float, metavar="S",
                    help="with --compensate: the first-order response the lead shapes thrust and rate into "
                         f"(default {DEFAULT_LEAD_TIME_CONSTANT:g} s; 0: the exact one-period inverse)")
     p.set_defaults(func=cmd_sim)
