@@ -19,6 +19,7 @@ from aeromanip.mission.mission_file import load_example
 from aeromanip.mission.perturbations import nominal_truth, truth_simulator
 from aeromanip.mission.runner import run_mission
 from aeromanip.mission.sim_setup import mission_simulator
+from aeromanip.vehicles.dynamics import load_preset
 from aeromanip.vehicles.plant import plant_rhs
 from aeromanip.vehicles.sim_world import surface_height
 from aeromanip.vehicles.simulator import TIP_FRICTION, TIP_SUPPORT_STIFFNESS, SimulatedVehicle, tip_support_force
@@ -28,10 +29,12 @@ from hypothesis import strategies as st
 H = 0.001
 
 
-def _over_the_box(tip_height: float, load_vel: Vec3 = ZERO, fast: bool = False) -> SimulatedVehicle:
-    """The shipped example's built-in simulator (ideal plant, locked link, no gusts) in the air, the
-    tip ``tip_height`` [m] above the box's top (its pad), level, both bodies at ``load_vel``."""
-    mission = load_example("pick-and-place")
+def _over_the_box(tip_height: float, load_vel: Vec3 = ZERO, fast: bool = False,
+                  dynamics: str = "ideal") -> SimulatedVehicle:
+    """The shipped example's built-in simulator (locked link, no gusts; the ideal plant, or the
+    ``dynamics`` preset's rigid body) in the air, the tip ``tip_height`` [m] above the box's top (its
+    pad), level, both bodies at ``load_vel``."""
+    mission = replace(load_example("pick-and-place"), dynamics=load_preset(dynamics))
     box = mission.world.objects[0].position
     length = mission.vehicle.link_length
     tip = (box[0], box[1], box[2] + tip_height)
@@ -66,11 +69,12 @@ def test_the_support_pushes_up_never_pulls_and_its_friction_opposes_the_slip() -
     assert math.hypot(fx, fy) == pytest.approx(TIP_FRICTION * fz)  # sliding: Coulomb
 
 
-@pytest.mark.parametrize("fraction", [0.9, 0.5])
-def test_a_tip_pressed_on_a_surface_settles_on_its_spring(fraction: float) -> None:
+@pytest.mark.parametrize(("fraction", "dynamics"), [(0.9, "ideal"), (0.5, "ideal"), (0.9, "iris")])
+def test_a_tip_pressed_on_a_surface_settles_on_its_spring(fraction: float, dynamics: str) -> None:
     """Thrust short of the weight by (1 - fraction): the surface carries the rest, the tip comes
-    to rest the spring's static deflection into it, where without the contact it fell through."""
-    sim = _over_the_box(0.02)
+    to rest the spring's static deflection into it, where without the contact it fell through; on
+    the rigid body (motors, on-board rate loop holding zero rates) as on the ideal plant."""
+    sim = _over_the_box(0.02, dynamics=dynamics)
     weight = _weight(sim)
     sim.apply(_thrust(sim, fraction))
     sim.advance(3.0)
@@ -129,6 +133,30 @@ def test_a_box_heavier_than_declared_is_carried_by_the_ground_at_the_grasp_and_p
     sim.advance = watched  # type: ignore[method-assign]
     result = run_mission(mission, sim, seed=1)
     assert result.summary["outcome"] == "success"
+    box_weight_short = 0.3 * 0.3 * 9.81
+    assert 0.0 < deepest[0] < 2.0 * box_weight_short / TIP_SUPPORT_STIFFNESS + 0.005
+
+
+@pytest.mark.slow
+def test_on_the_rigid_body_a_box_heavier_than_declared_rests_on_the_ground_and_is_placed() -> None:
+    """``--dynamics iris`` (motors, rate loop, the tip borne on its path too), the box 30 % heavier
+    than declared: after the grasp the ground carries what the mass switch missed while the
+    friction there turns the airframe; the examples' thrust-direction gain (k_theta 10/s) holds it
+    and the box is placed (at the paper's 1/s the vehicle rolled over about the tip, 6 of 6 seeds)."""
+    mission = replace(load_example("pick-and-place"), dynamics=load_preset("iris"))
+    truth = nominal_truth(mission).with_object("box", lambda o: replace(o, mass=o.mass * 1.3))
+    sim = truth_simulator(mission, truth, 1)
+    deepest = [0.0]
+    advance = sim.advance
+
+    def watched(duration: float) -> None:
+        advance(duration)
+        deepest[0] = max(deepest[0], _depth(sim))
+
+    sim.advance = watched  # type: ignore[method-assign]
+    result = run_mission(mission, sim, seed=1)
+    assert result.summary["outcome"] == "success", result.summary["reason"]
+    assert result.summary["objects"][0]["placement_error_m"] < 0.03
     box_weight_short = 0.3 * 0.3 * 9.81
     assert 0.0 < deepest[0] < 2.0 * box_weight_short / TIP_SUPPORT_STIFFNESS + 0.005
 

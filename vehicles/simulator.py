@@ -767,9 +767,10 @@ class SimulatedVehicle:
     def _advance_rigid(self, n: int) -> None:
         """``advance`` with rigid_body dynamics: per physics step, the rate controller turns the
         held command (its world rate seen in the body frame, its thrust) into motor commands, the
-        motors respond and the rigid body and the plant move. No tip contact on this path (with
-        :meth:`_tip_support`, 3 of 20 iris pick-and-place runs rolled over about the tip on the
-        pad: the position law tilts the vehicle against the friction holding the tip)."""
+        motors respond and the rigid body and the plant move; the surface under a locked link's
+        tip bears it (:meth:`_tip_support`: its friction turns the airframe, which the law's
+        thrust-direction gain must hold; at the paper's k_theta = 1/s 3 of 20 iris pick-and-place
+        runs rolled over about the tip on the pad, none at the examples' 10/s)."""
         airframe, ctrl = self._airframe, self._rate_ctrl
         assert airframe is not None and ctrl is not None
         cmd = self._cmd
@@ -808,7 +809,9 @@ class SimulatedVehicle:
             countdown -= 1
             self._rate_countdown = countdown
             force = self._force(t, list_to_state(s)) if self._force is not None else None
-            self._s = tuple(unpack(rk4(step_field(list(s), commands, b, torque, force), t, pack(list(s)), h)))
+            support = self._tip_support(s)
+            self._s = tuple(unpack(rk4(step_field(list(s), commands, b, torque, force, support), t, pack(list(s)),
+                                       h)))
             self._tick()
             self._finish_step()
             self._record()
