@@ -141,7 +141,7 @@ def test_a_box_heavier_than_declared_is_carried_by_the_ground_at_the_grasp_and_p
 def test_on_the_rigid_body_a_box_heavier_than_declared_rests_on_the_ground_and_is_placed() -> None:
     """``--dynamics iris`` (motors, rate loop, the tip borne on its path too), the box 30 % heavier
     than declared: after the grasp the ground carries what the mass switch missed while the
-    friction there turns the airframe; the examples' thrust-direction gain (k_theta 10/s) holds it
+    friction there turns the airframe; the examples' thrust-direction gain (k_theta 5/s) holds it
     and the box is placed (at the paper's 1/s the vehicle rolled over about the tip, 6 of 6 seeds)."""
     mission = replace(load_example("pick-and-place"), dynamics=load_preset("iris"))
     truth = nominal_truth(mission).with_object("box", lambda o: replace(o, mass=o.mass * 1.3))

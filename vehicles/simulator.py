@@ -770,7 +770,7 @@ class SimulatedVehicle:
         motors respond and the rigid body and the plant move; the surface under a locked link's
         tip bears it (:meth:`_tip_support`: its friction turns the airframe, which the law's
         thrust-direction gain must hold; at the paper's k_theta = 1/s 3 of 20 iris pick-and-place
-        runs rolled over about the tip on the pad, none at the examples' 10/s)."""
+        runs rolled over about the tip on the pad, none at the examples' 5/s)."""
         airframe, ctrl = self._airframe, self._rate_ctrl
         assert airframe is not None and ctrl is not None
         cmd = self._cmd

@@ -76,12 +76,13 @@ controller:                 # default: the paper's Fig. 2 gains; any key may be 
   vel_sat_amp: 2.5          # a_r, amplitude of the velocity saturation, m/s^2 (paper 0.70)
   di_lyap_weight: 2.5       # k, weight of the double integrator's Lyapunov function (paper 1.0)
   thrust_dir_weight: 50.0   # v_theta of the thrust-direction law (18)
-  thrust_dir_gain: 10.0     # k_theta of the thrust-direction law (18), 1/s (paper 1.0): the rate at
+  thrust_dir_gain: 5.0      # k_theta of the thrust-direction law (18), 1/s (paper 1.0): the rate at
                             #   which the thrust direction's error decays. The paper's 1/s assumes the
                             #   commanded rate is flown at once; a real airframe (--dynamics iris) has
                             #   its attitude pushed by torques -- the gusts, the friction at a touching
-                            #   tip -- and at 1/s 3 of 20 iris runs rolled over on the pad (ArduPilot's
-                            #   angle loop runs at 4.5/s, PX4's at 6.5/s)
+                            #   tip -- and at 1/s 3 of 20 iris runs rolled over on the pad. At 10/s PX4
+                            #   over the bridge oscillated (50 Hz, ~0.1 s of delay in the loop); 5/s
+                            #   flies both (ArduPilot's angle loop runs at 4.5/s, PX4's at 6.5/s)
   link_att_weight: 20.0     # v_theta of the link law (Sec. V-B)
   link_att_gain: 1.0        # k_theta of the link law
   link_rate_weight: 20.0    # v_omega of the link law
