@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from typing import Any
 
 import pytest
 from aeromanip.controller.heading import attitude_from
@@ -115,12 +116,10 @@ def test_the_compiled_held_steps_bear_the_tip_bit_for_bit_as_the_plain_ones() ->
     assert plain.true_state() == compiled.true_state()
 
 
-@pytest.mark.slow
-def test_a_box_heavier_than_declared_is_carried_by_the_ground_at_the_grasp_and_placed() -> None:
-    """30 % heavier than declared: the grasp's mass switch is short by 0.9 N, the vehicle sags
-    until the estimate has learnt it; the held box rests on the ground meanwhile (its bottom a few
-    mm into it), where it had sunk 15 cm through it into the fence's floor."""
-    mission = load_example("pick-and-place")
+def _fly_a_heavier_box(dynamics: str) -> tuple[dict[str, Any], float]:
+    """The shipped example (seed 1) with the box 30 % heavier than declared, on the ``dynamics``
+    preset: its summary and the deepest the tip went into a surface [m]."""
+    mission = replace(load_example("pick-and-place"), dynamics=load_preset(dynamics))
     truth = nominal_truth(mission).with_object("box", lambda o: replace(o, mass=o.mass * 1.3))
     sim = truth_simulator(mission, truth, 1)
     deepest = [0.0]
@@ -131,10 +130,21 @@ def test_a_box_heavier_than_declared_is_carried_by_the_ground_at_the_grasp_and_p
         deepest[0] = max(deepest[0], _depth(sim))
 
     sim.advance = watched  # type: ignore[method-assign]
-    result = run_mission(mission, sim, seed=1)
-    assert result.summary["outcome"] == "success"
-    box_weight_short = 0.3 * 0.3 * 9.81
-    assert 0.0 < deepest[0] < 2.0 * box_weight_short / TIP_SUPPORT_STIFFNESS + 0.005
+    return run_mission(mission, sim, seed=1).summary, deepest[0]
+
+
+# The grasp's mass switch is short by 30 % of the 0.3 kg box's weight [N].
+BOX_WEIGHT_SHORT = 0.3 * 0.3 * 9.81
+
+
+@pytest.mark.slow
+def test_a_box_heavier_than_declared_is_carried_by_the_ground_at_the_grasp_and_placed() -> None:
+    """30 % heavier than declared: the grasp's mass switch is short by 0.9 N, the vehicle sags
+    until the estimate has learnt it; the held box rests on the ground meanwhile (its bottom a few
+    mm into it), where it had sunk 15 cm through it into the fence's floor."""
+    summary, deepest = _fly_a_heavier_box("ideal")
+    assert summary["outcome"] == "success"
+    assert 0.0 < deepest < 2.0 * BOX_WEIGHT_SHORT / TIP_SUPPORT_STIFFNESS + 0.005
 
 
 @pytest.mark.slow
@@ -143,22 +153,10 @@ def test_on_the_rigid_body_a_box_heavier_than_declared_rests_on_the_ground_and_i
     than declared: after the grasp the ground carries what the mass switch missed while the
     friction there turns the airframe; the examples' thrust-direction gain (k_theta 5/s) holds it
     and the box is placed (at the paper's 1/s the vehicle rolled over about the tip, 6 of 6 seeds)."""
-    mission = replace(load_example("pick-and-place"), dynamics=load_preset("iris"))
-    truth = nominal_truth(mission).with_object("box", lambda o: replace(o, mass=o.mass * 1.3))
-    sim = truth_simulator(mission, truth, 1)
-    deepest = [0.0]
-    advance = sim.advance
-
-    def watched(duration: float) -> None:
-        advance(duration)
-        deepest[0] = max(deepest[0], _depth(sim))
-
-    sim.advance = watched  # type: ignore[method-assign]
-    result = run_mission(mission, sim, seed=1)
-    assert result.summary["outcome"] == "success", result.summary["reason"]
-    assert result.summary["objects"][0]["placement_error_m"] < 0.03
-    box_weight_short = 0.3 * 0.3 * 9.81
-    assert 0.0 < deepest[0] < 2.0 * box_weight_short / TIP_SUPPORT_STIFFNESS + 0.005
+    summary, deepest = _fly_a_heavier_box("iris")
+    assert summary["outcome"] == "success", summary["reason"]
+    assert summary["objects"][0]["placement_error_m"] < 0.03
+    assert 0.0 < deepest < 2.0 * BOX_WEIGHT_SHORT / TIP_SUPPORT_STIFFNESS + 0.005
 
 
 VEC = st.tuples(*(st.floats(-3.0, 3.0),) * 3)
