@@ -210,6 +210,17 @@ def test_input_transform_12_needs_a_load() -> None:
 
 
 # --- the decoupled vector field against the plant ------------------------------------------------
+def assert_blocks_match(fd: np.ndarray, fx: np.ndarray) -> None:
+    """Each of the five 3-blocks of the finite differences ``fd`` matches the vector field ``fx`` to
+    1e-7 of its own size, so that a small block (e.g. w') cannot hide in a large one, plus a floor
+    for the differences' truncation error: it reached 1.3e-9 of ||f_x|| on a block whose exact
+    value is zero (a body rate of 2 rad/s), so the floor is 1e-8 of ||f_x||."""
+    floor = 1e-1 * float(np.linalg.norm(fx))
+    for blk in range(5):
+        sl = slice(3 * blk, 3 * blk + 3)
+        assert float(np.linalg.norm(fd[sl] - fx[sl])) < 1e-7 * (float(np.linalg.norm(fx[sl])) + floor), blk
+
+
 @prop
 @given(cases())
 def test_decoupled_vector_field_matches_finite_differences_along_the_plant(c: Case) -> None:
@@ -234,11 +245,7 @@ def test_decoupled_vector_field_matches_finite_differences_along_the_plant(c: Ca
     fx = x_array(decoupled_vector_field(veh, x, cm[2], u, varpi, alpha, c.b))
     err = float(np.linalg.norm(fd - fx)) / float(np.linalg.norm(fx))
     assert err < 1e-7, err
-    # block-wise too, so that a small block (e.g. w') cannot hide in a large one
-    for blk in range(5):
-        sl = slice(3 * blk, 3 * blk + 3)
-        floor = 1e-2 * float(np.linalg.norm(fx))  # truncation error of the differences, absolute
-        assert float(np.linalg.norm(fd[sl] - fx[sl])) < 1e-7 * (float(np.linalg.norm(fx[sl])) + floor)
+    assert_blocks_match(fd, fx)
 
 
 @prop
@@ -261,10 +268,7 @@ def test_decoupled_vector_field_with_a_force_matches_finite_differences(c: Case,
     x = plant_to_decoupled(veh, cm[0], cm[1], c.z)
     u, varpi, alpha = input_plant_to_decoupled(veh, c.z, c.thrust, rate, torque)
     fx = x_array(decoupled_vector_field(veh, x, cm[2], u, varpi, alpha, c.b, d))
-    for blk in range(5):
-        sl = slice(3 * blk, 3 * blk + 3)
-        floor = 1e-2 * float(np.linalg.norm(fx))
-        assert float(np.linalg.norm(fd[sl] - fx[sl])) < 1e-7 * (float(np.linalg.norm(fx[sl])) + floor)
+    assert_blocks_match(fd, fx)
     M, L = veh.quad_mass, veh.link_length
     force_cm, force_link = force_disturbance_field(veh, x.link_dir, d)
     assert np.allclose(force_cm, force / (M + small), rtol=1e-14, atol=0)
