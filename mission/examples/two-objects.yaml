@@ -79,10 +79,9 @@ controller:                 # default: the paper's Fig. 2 gains; any key may be 
   thrust_dir_gain: 5.0      # k_theta of the thrust-direction law (18), 1/s (paper 1.0): the rate at
                             #   which the thrust direction's error decays. The paper's 1/s assumes the
                             #   commanded rate is flown at once; a real airframe (--dynamics iris) has
-                            #   its attitude pushed by torques -- the gusts, the friction at a touching
-                            #   tip -- and at 1/s 3 of 20 iris runs rolled over on the pad. At 10/s PX4
-                            #   over the bridge oscillated (50 Hz, ~0.1 s of delay in the loop); 5/s
-                            #   flies both (ArduPilot's angle loop runs at 4.5/s, PX4's at 6.5/s)
+                            #   its attitude pushed by torques (the gusts; in pick-and-place the
+                            #   friction at a touching tip, which rolled iris over at 1/s). Here on
+                            #   iris, seeds 1-20: placement median 0.32 cm (0.52 at 1/s), peak 4.3 cm
   link_att_weight: 20.0     # v_theta of the link law (Sec. V-B)
   link_att_gain: 1.0        # k_theta of the link law
   link_rate_weight: 20.0    # v_omega of the link law
