@@ -199,6 +199,9 @@ class PhaseStats:
     peak_pos_err_m: float = 0.0
     sum_sq_err: float = 0.0
     samples: int = 0
+    peak_true_pos_err_m: float | None = None
+    """The largest error of the true position (the built-in simulator's; None where the truth is
+    not known): ``peak_pos_err_m`` is the reported state's, late and noisy as the vehicle sends it."""
 
     @property
     def rms_pos_err_m(self) -> float:
@@ -235,6 +238,7 @@ class MissionProgress:
     landed: bool = False
     finished: bool = False
     peak_pos_err_m: float = 0.0
+    peak_true_pos_err_m: float | None = None
 
 
 def nominal_length(mission: Mission) -> float:

@@ -41,6 +41,18 @@ class TickRecorder(Protocol):
     ) -> None: ...
 
 
+class TickTee:
+    """Hands every tick to several recorders."""
+
+    def __init__(self, *recorders: TickRecorder | None) -> None:
+        self.recorders = tuple(r for r in recorders if r is not None)
+
+    def on_tick(self, t: float, tick: str, state: VehicleState, ref: RefSample, out: ControlOutput,
+                dist_est: DistEst, controller_load_mass: float, applied: Command | None = None) -> None:
+        for r in self.recorders:
+            r.on_tick(t, tick, state, ref, out, dist_est, controller_load_mass, applied)
+
+
 class Director(Protocol):
     """What the loop flies: the reference and the controller of each tick, and the vehicle
     actions to carry out.

@@ -8,16 +8,52 @@ from dataclasses import dataclass
 from typing import Any
 
 from aeromanip.controller.compensation import CompensationParams, Compensator, VehicleResponse
-from aeromanip.controller.decoupled import PLAIN_LAW, DecoupledController, dist_est_along_thrust, dist_est_force
+from aeromanip.controller.decoupled import (
+    PLAIN_LAW,
+    ControlOutput,
+    DecoupledController,
+    dist_est_along_thrust,
+    dist_est_force,
+)
+from aeromanip.controller.types import Command, DistEst, RefSample, VehicleState
 from aeromanip.controller.velocity_bias import VelocityBiasObserver
 from aeromanip.mission.events import EventSink, MissionEvent
-from aeromanip.mission.executor import MissionExecutor, MissionProgress
+from aeromanip.mission.executor import MissionExecutor, MissionProgress, position_error
 from aeromanip.mission.fast_compile import fast_path, predictor_kernels
-from aeromanip.mission.loop import LoopHooks, LoopRun, LoopTiming, TickRecorder, run_loop
+from aeromanip.mission.loop import LoopHooks, LoopRun, LoopTiming, TickRecorder, TickTee, run_loop
 from aeromanip.mission.mission_model import Mission
 from aeromanip.mission.sim_setup import mission_simulator
-from aeromanip.vehicles.simulator import rest_state
+from aeromanip.vehicles.simulator import SimulatedVehicle, rest_state
 from aeromanip.vehicles.vehicle import Vehicle
+
+
+class TrueErrorMonitor:
+    """A tick recorder of the built-in simulator's truth: at every control tick, the true position's
+    distance from the reference (:func:`~aeromanip.mission.executor.position_error`) into the
+    current phase's and the mission's ``peak_true_pos_err_m`` (the lift-off wait's only into its
+    phase's, as the executor counts the reported one). The executor sees the state as reported,
+    ``state_delay`` late: at speed v that alone reads ``v state_delay`` of error, which a controller
+    that compensates the delay shows although it flies on the reference (controller/compensation.md
+    §7)."""
+
+    def __init__(self, vehicle: SimulatedVehicle, executor: MissionExecutor) -> None:
+        self.vehicle = vehicle
+        self.executor = executor
+        self._phases = 0
+
+    def on_tick(self, t: float, tick: str, state: VehicleState, ref: RefSample, out: ControlOutput,
+                dist_est: DistEst, controller_load_mass: float, applied: Command | None = None) -> None:
+        prog = self.executor.progress
+        if tick != "control" or not prog.phases:
+            return
+        err = position_error(self.vehicle.true_state().quad_pos, ref.quad_pos[0])
+        # the executor counted this tick in the phase that was running when it began (a phase
+        # that ended at it is the last but one now)
+        seen, self._phases = self._phases, len(prog.phases)
+        stats = prog.phases[seen - 1 if 0 < seen < len(prog.phases) else -1]
+        stats.peak_true_pos_err_m = max(err, stats.peak_true_pos_err_m or 0.0)
+        if stats.name != "liftoff":
+            prog.peak_true_pos_err_m = max(err, prog.peak_true_pos_err_m or 0.0)
 
 
 def mission_controller(mission: Mission, fast: bool = False) -> DecoupledController:
@@ -109,6 +145,8 @@ def run_mission(
                                phase_sampler=fast_path().phase_sample if fast else None, ground_phase=ground_phase)
     timing = LoopTiming(mission.control.rate_hz, mission.control.torque_rate_hz)
     params = compensation if compensation is not None else mission_compensation(mission)
+    if isinstance(vehicle, SimulatedVehicle):
+        recorder = TickTee(TrueErrorMonitor(vehicle, executor), recorder)
     run = run_loop(executor, vehicle, timing, recorder=recorder, hooks=hooks,
                    velocity_bias=VelocityBiasObserver(mission.control.velocity_bias_bandwidth),
                    compensator=Compensator(params, timing.period, timing.period / timing.sub_ticks,
@@ -162,10 +200,12 @@ def summarize(mission: Mission, progress: MissionProgress, run: LoopRun, backend
         "phases": [
             {"name": p.name, "task": p.task, "start_s": p.start_s, "end_s": p.end_s,
              "duration_s": None if p.end_s is None else p.end_s - p.start_s,
-             "peak_pos_err_m": p.peak_pos_err_m, "rms_pos_err_m": p.rms_pos_err_m}
+             "peak_pos_err_m": p.peak_pos_err_m, "rms_pos_err_m": p.rms_pos_err_m,
+             "peak_true_pos_err_m": p.peak_true_pos_err_m}
             for p in progress.phases
         ],
         "peak_pos_err_m": progress.peak_pos_err_m,
+        "peak_true_pos_err_m": progress.peak_true_pos_err_m,
         "final_dist_est_N": dist_est_along_thrust(run.dist_est, run.thrust_dir),
         "final_dist_est_vec_N": list(dist_est_force(run.dist_est, run.thrust_dir)),
         "peak_thrust_N": run.peaks.thrust,

@@ -22,7 +22,7 @@ from aeromanip.controller.types import Command, DistEst, RefSample, VehicleState
 from aeromanip.controller.vec3 import Vec3, axpy, dot, norm, sub
 from aeromanip.mission.events import EventSink, MassSwitched, MissionEvent, no_events
 from aeromanip.mission.fast_compile import fast_path, predictor_kernels
-from aeromanip.mission.loop import LoopTiming, TickRecorder, run_loop
+from aeromanip.mission.loop import LoopTiming, TickRecorder, TickTee, run_loop
 from aeromanip.mission.metrics import settling_time
 from aeromanip.mission.scenario import Scenario
 from aeromanip.mission.sim_setup import scenario_simulator
@@ -75,18 +75,6 @@ class Trace:
         self.thrust.append(out.command.thrust)
         self.rate_norm.append(norm(out.command.quad_rate))
         self.torque_norm.append(norm(out.command.link_torque))
-
-
-class TickTee:
-    """Hands every tick to several recorders."""
-
-    def __init__(self, *recorders: TickRecorder | None) -> None:
-        self.recorders = tuple(r for r in recorders if r is not None)
-
-    def on_tick(self, t: float, tick: str, state: VehicleState, ref: RefSample, out: ControlOutput,
-                dist_est: DistEst, controller_load_mass: float, applied: Command | None = None) -> None:
-        for r in self.recorders:
-            r.on_tick(t, tick, state, ref, out, dist_est, controller_load_mass, applied)
 
 
 @dataclass(frozen=True)

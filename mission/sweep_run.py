@@ -114,6 +114,14 @@ class RunOutcome:
         return None if self.summary is None else float(self.summary["peak_pos_err_m"])
 
     @property
+    def peak_true_pos_err_m(self) -> float | None:
+        """The largest error of the simulator's true position [m] (None without a summary): the
+        reported state's (:attr:`peak_pos_err_m`) is late and noisy by the dynamics' sensing."""
+        if self.summary is None or self.summary.get("peak_true_pos_err_m") is None:
+            return None
+        return float(self.summary["peak_true_pos_err_m"])
+
+    @property
     def gate_pauses(self) -> int:
         return 0 if self.summary is None else int(self.summary["gate_pauses"])
 

@@ -114,6 +114,11 @@ class SweepResult:
         return [e for e in (o.peak_pos_err_m for o in self.outcomes) if e is not None]
 
     @property
+    def peak_true_pos_errs_m(self) -> list[float]:
+        """Each run's peak error of the true position [m] (runs with a summary)."""
+        return [e for e in (o.peak_true_pos_err_m for o in self.outcomes) if e is not None]
+
+    @property
     def gate_pauses(self) -> dict[str, int]:
         """total pauses, runs with at least one, the most in one run."""
         counts = [o.gate_pauses for o in self.outcomes]

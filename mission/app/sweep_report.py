@@ -39,6 +39,7 @@ def run_record(o: RunOutcome, command_for: CommandFor) -> dict[str, Any]:
         "parameters": dict(o.values),
         "placement_error_m": list(o.placement_errors_m),
         "peak_pos_err_m": o.peak_pos_err_m,
+        "peak_true_pos_err_m": o.peak_true_pos_err_m,
         "gate_pauses": o.gate_pauses,
         "sim_time_s": None if o.summary is None else o.summary["sim_time_s"],
         "wall_time_s": o.wall_time_s,
@@ -62,6 +63,7 @@ def report_json(r: SweepResult, command_for: CommandFor) -> dict[str, Any]:
         "failures_by_reason": r.failures_by_reason,
         "placement_error_m": percentiles(r.placement_errors_m),
         "peak_pos_err_m": percentiles(r.peak_pos_errs_m),
+        "peak_true_pos_err_m": percentiles(r.peak_true_pos_errs_m),
         "gate_pauses": r.gate_pauses,
         "workers": r.workers,
         "cluster": r.cluster,
@@ -106,6 +108,7 @@ def print_report(r: SweepResult, command_for: CommandFor, out: TextIO | None = N
         ("success rate", f"{rate} ({r.successes}/{r.runs}), 95 % CI (Wilson) [{low:.4f}, {high:.4f}]"),
         ("placement error [cm]", _pcts_cm(r.placement_errors_m)),
         ("peak position error [cm]", _pcts_cm(r.peak_pos_errs_m)),
+        ("  of the true position", _pcts_cm(r.peak_true_pos_errs_m)),
         ("gate pauses", f"{g['total']} in {g['runs_with_pauses']} run(s), at most {g['max_per_run']} in one"),
     ]
     for label, text in rows:
