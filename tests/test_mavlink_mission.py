@@ -208,9 +208,10 @@ def test_the_mission_completes_over_mavlink(procs, tmp_path: Path, autopilot: st
     assert backend in str(info)
     assert summary["outcome"] == "success" and summary["link"]["loop_rate_hz"] > 0.0
     # the take-off went through the backend's ground phase: a "liftoff" wait, then the take-off
-    # from where the sim vehicle lifted off, tracked within 3 cm
+    # from where the sim vehicle lifted off, tracked within 5 cm (0.3-0.6 cm on an idle host; one
+    # CI run on a loaded host measured 3.02 cm: this real-time loop's states arrive late there)
     assert [p["name"] for p in summary["phases"][:2]] == ["liftoff", "takeoff"]
-    assert summary["phases"][1]["peak_pos_err_m"] <= 0.03, summary["phases"][:2]
+    assert summary["phases"][1]["peak_pos_err_m"] <= 0.05, summary["phases"][:2]
     assert any(kind == "liftoff" for _, kind, _ in sv.events())
 
 
