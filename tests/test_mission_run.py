@@ -409,3 +409,20 @@ def test_example_lists_and_prints_the_shipped_missions(tmp_path: Path) -> None:
     r = aeromanip("example", "no-such-mission", cwd=tmp_path)
     assert r.returncode == 2
     assert "pick-and-place" in one_line_error(r.stderr)
+
+
+def test_a_closed_standard_output_stops_the_printing_not_the_mission(tmp_path: Path) -> None:
+    """`aeromanip run ... | head -2`: the reader goes away mid-mission; the mission flies on, its
+    JSON summary is written, the exit code is the mission's, and no traceback."""
+    summary = tmp_path / "s.json"
+    p = subprocess.Popen([*AEROMANIP, "run", "--example", "pick-and-place", "--no-log", "--json", str(summary)],
+                         cwd=tmp_path, env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert p.stdout is not None and p.stderr is not None
+    first = [p.stdout.readline() for _ in range(2)]
+    p.stdout.close()
+    err = p.stderr.read()
+    code = p.wait(timeout=CLI_TIMEOUT)
+    assert first[0].startswith("mission pick-and-place"), first
+    assert "Traceback" not in err, err
+    assert code == 0, err
+    assert json.loads(summary.read_text(encoding="utf-8"))["outcome"] == "success"

@@ -21,7 +21,7 @@ from aeromanip.logs.live import DEFAULT_HOST, DEFAULT_PORT, LiveView, LiveViewEr
 from aeromanip.mission.app.arguments import default_log_path, mission_argument
 from aeromanip.mission.app.bench import run_bench
 from aeromanip.mission.app.compensate import identified_compensation
-from aeromanip.mission.app.console import ProgressPrinter, print_mission_summary, print_table, write_json
+from aeromanip.mission.app.console import ProgressPrinter, print_mission_summary, print_table, shown, silence_stdout, write_json
 from aeromanip.mission.app.fast_bench import cold_sweep_bench, fast_path_bench
 from aeromanip.mission.app.mavlink_cli import add_mavlink_arguments, add_sim_vehicle_parser, mavlink_run_from_args
 from aeromanip.mission.app.replay import add_replay_parser
@@ -228,12 +228,16 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise
     if log is not None:
         log.close(result.summary)
-    print_mission_summary(result.summary)
-    if log_path is not None:
-        print(f"log written to {log_path}")
     if args.json:
         write_json(args.json, result.summary)
+    shown(lambda: _print_summary(result.summary, log_path))
     return result.exit_code
+
+
+def _print_summary(summary: dict[str, object], log_path: Path | None) -> None:
+    print_mission_summary(summary)
+    if log_path is not None:
+        print(f"log written to {log_path}")
 
 
 def _tee(*sinks: EventSink) -> EventSink:
@@ -256,11 +260,9 @@ def _run_mavlink(args: argparse.Namespace, mission: Mission, path: Path, log_pat
 
     code, summary = fly_mission(mission, run, ProgressPrinter(len(mission.tasks)), open_log)
     if summary is not None:
-        print_mission_summary(summary)
-        if log_path is not None:
-            print(f"log written to {log_path}")
         if args.json:
             write_json(args.json, summary)
+        shown(lambda: _print_summary(summary, log_path))
     return code
 
 
@@ -374,6 +376,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("aeromanip: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the standard output's reader went away before the command printed
+        silence_stdout()
+        print("aeromanip: standard output closed", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -4,7 +4,9 @@ JSON files it writes."""
 from __future__ import annotations
 
 import json
+import os
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -49,14 +51,37 @@ def write_json(path: str | Path, data: dict[str, Any]) -> None:
         raise UserError(f"{path}: cannot write: {exc.strerror or exc}") from None
 
 
+def silence_stdout() -> None:
+    """Point the standard output at the null device: its reader went away (``| head``, a closed
+    terminal), and what is still printed (and the interpreter's last flush) goes nowhere."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, sys.stdout.fileno())
+    finally:
+        os.close(devnull)
+
+
+def shown(show: Callable[[], None]) -> None:
+    """Run ``show`` (terminal output): a closed standard output ends the output, not the command
+    (the mission's result, its JSON and its log are written regardless)."""
+    try:
+        show()
+    except BrokenPipeError:
+        silence_stdout()
+
+
 class ProgressPrinter:
-    """An event sink printing one line per mission event: sim time, task k of n, what happened."""
+    """An event sink printing one line per mission event: sim time, task k of n, what happened.
+    A standard output whose reader went away stops the printing, never the flight."""
 
     def __init__(self, n_tasks: int, out: TextIO = sys.stdout) -> None:
         self.n = n_tasks
         self.out = out
 
     def __call__(self, event: MissionEvent) -> None:
+        shown(lambda: self._print(event))
+
+    def _print(self, event: MissionEvent) -> None:
         if isinstance(event.payload, Notice):  # a line of the flight outside the mission's clock
             print(event.payload.message, file=sys.stderr if event.payload.level == "error" else self.out, flush=True)
             return
