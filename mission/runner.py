@@ -46,7 +46,7 @@ class TrueErrorMonitor:
         prog = self.executor.progress
         if tick != "control" or not prog.phases:
             return
-        err = position_error(self.vehicle.true_state().quad_pos, ref.quad_pos[0])
+        err = position_error(self.vehicle.true_quad_pos, ref.quad_pos[0])
         # the executor counted this tick in the phase that was running when it began (a phase
         # that ended at it is the last but one now)
         seen, self._phases = self._phases, len(prog.phases)

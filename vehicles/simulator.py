@@ -448,6 +448,12 @@ class SimulatedVehicle:
         return list_to_state(self._s)
 
     @property
+    def true_quad_pos(self) -> Vec3:
+        """The quadrotor's true current position [m] (:meth:`true_state`'s ``quad_pos``)."""
+        s = self._s
+        return (s[6], s[7], s[8])
+
+    @property
     def body_rate(self) -> Vec3:
         """The quadrotor's true angular velocity in the body frame FLU [rad/s] (with ideal
         dynamics: the commanded rate)."""

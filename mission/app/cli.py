@@ -21,7 +21,14 @@ from aeromanip.logs.live import DEFAULT_HOST, DEFAULT_PORT, LiveView, LiveViewEr
 from aeromanip.mission.app.arguments import default_log_path, mission_argument
 from aeromanip.mission.app.bench import run_bench
 from aeromanip.mission.app.compensate import identified_compensation
-from aeromanip.mission.app.console import ProgressPrinter, print_mission_summary, print_table, shown, silence_stdout, write_json
+from aeromanip.mission.app.console import (
+    ProgressPrinter,
+    print_mission_summary,
+    print_table,
+    shown,
+    silence_stdout,
+    write_json,
+)
 from aeromanip.mission.app.fast_bench import cold_sweep_bench, fast_path_bench
 from aeromanip.mission.app.mavlink_cli import add_mavlink_arguments, add_sim_vehicle_parser, mavlink_run_from_args
 from aeromanip.mission.app.replay import add_replay_parser
