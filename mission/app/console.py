@@ -57,16 +57,19 @@ def silence_stdout() -> None:
     devnull = os.open(os.devnull, os.O_WRONLY)
     try:
         os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # no file descriptor behind it (a captured stream): nothing to silence
+        pass
     finally:
         os.close(devnull)
 
 
 def shown(show: Callable[[], None]) -> None:
-    """Run ``show`` (terminal output): a closed standard output ends the output, not the command
-    (the mission's result, its JSON and its log are written regardless)."""
+    """Run ``show`` (terminal output): a standard output that cannot be written any more (its
+    reader went away: a broken pipe; a hung-up terminal: EIO) ends the output, not the command (the
+    mission's result, its JSON and its log are written regardless)."""
     try:
         show()
-    except BrokenPipeError:
+    except OSError:
         silence_stdout()
 
 
