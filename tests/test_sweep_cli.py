@@ -63,7 +63,9 @@ def test_the_json_report_adds_up_the_runs(swept: Swept) -> None:
     assert r["failures_by_reason"] == {"aborted: grasp of 'box' failed after # attempts": 2}
     placements = [e for p in runs for e in p["placement_error_m"]]
     peaks = [p["peak_pos_err_m"] for p in runs]
-    for key, values in (("placement_error_m", placements), ("peak_pos_err_m", peaks)):
+    trues = [p["peak_true_pos_err_m"] for p in runs]
+    assert trues == peaks  # the ideal plant reports its true state
+    for key, values in (("placement_error_m", placements), ("peak_pos_err_m", peaks), ("peak_true_pos_err_m", trues)):
         assert r[key] == dict(zip(("p50", "p90", "p99"), np.percentile(values, [50, 90, 99]).tolist(), strict=True))
     assert r["gate_pauses"]["total"] == sum(p["gate_pauses"] for p in runs)
     assert r["wall_time_s"] > 0 and r["varied"] == {"object_offset_y[box]": "uniform [-0.15, 0.15]"}
