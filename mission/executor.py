@@ -296,6 +296,9 @@ class MissionExecutor:
         self._liftoff_acc: Vec3 = ZERO
         self._ground_velocities: deque[tuple[float, Vec3]] = deque(maxlen=64)
         """(t, reported velocity) of the last ticks of the "liftoff" wait."""
+        self.counted_phase: PhaseStats | None = None
+        """The phase whose figures the last :meth:`update` counted its tick in (a phase that ended
+        at that tick is no longer the last of ``progress.phases``)."""
         self.gripper_reports_state = gripper_reports_state
         """Whether a grasp's outcome says the gripper has closed (else only that it accepted)."""
         self.vertical_dist_est = 0.0
@@ -666,6 +669,7 @@ class MissionExecutor:
         ref = self.reference.sample(t)
         err = position_error(state.quad_pos, ref.quad_pos[0])
         stats = prog.phases[-1]
+        self.counted_phase = stats
         stats.samples += 1
         stats.sum_sq_err += err * err
         stats.peak_pos_err_m = max(stats.peak_pos_err_m, err)

@@ -39,18 +39,14 @@ class TrueErrorMonitor:
     def __init__(self, vehicle: SimulatedVehicle, executor: MissionExecutor) -> None:
         self.vehicle = vehicle
         self.executor = executor
-        self._phases = 0
 
     def on_tick(self, t: float, tick: str, state: VehicleState, ref: RefSample, out: ControlOutput,
                 dist_est: DistEst, controller_load_mass: float, applied: Command | None = None) -> None:
-        prog = self.executor.progress
-        if tick != "control" or not prog.phases:
+        stats = self.executor.counted_phase
+        if tick != "control" or stats is None:
             return
+        prog = self.executor.progress
         err = position_error(self.vehicle.true_quad_pos, ref.quad_pos[0])
-        # the executor counted this tick in the phase that was running when it began (a phase
-        # that ended at it is the last but one now)
-        seen, self._phases = self._phases, len(prog.phases)
-        stats = prog.phases[seen - 1 if 0 < seen < len(prog.phases) else -1]
         stats.peak_true_pos_err_m = max(err, stats.peak_true_pos_err_m or 0.0)
         if stats.name != "liftoff":
             prog.peak_true_pos_err_m = max(err, prog.peak_true_pos_err_m or 0.0)
