@@ -20,6 +20,7 @@ from aeromanip.vehicles.bridge.sensors import IMU_GAZEBO_IRIS, ImuSynth, MocapPa
 from aeromanip.vehicles.bridge.thrust_curve import ThrustCurve, hover_fraction
 from aeromanip.vehicles.dynamics import load_preset
 from aeromanip.vehicles.mavlink.frames import euler_ned_frd, flu_to_frd
+from aeromanip.vehicles.motors import rotor_layout
 from aeromanip.vehicles.simulator import TIP_SUPPORT_STIFFNESS, PlantParams, SimulatedVehicle
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -158,9 +159,9 @@ def test_touchdown_on_the_stand_stops_the_vehicle_and_the_accelerometer_sees_the
     top = ph.truth().state.quad_pos[2]
     assert top > 0.5
     peak = 0.0
-    while not ph.truth().resting:
+    while not ph.truth().resting:  # below half the weight in thrust: a landing (with more, the feet)
         v = ph.truth().state.quad_vel[2]
-        ph.step([ph.curve.output_for(hover * 0.9)] * 4, H)
+        ph.step([ph.curve.output_for(hover * 0.4)] * 4, H)
         peak = max(peak, ph.truth().specific_force[2])
         assert ph.time < 20.0
     truth = ph.truth()
@@ -188,7 +189,7 @@ def test_the_accelerometer_over_a_sensor_period_keeps_the_velocity_change_of_an_
     for _ in range(3):  # touchdowns at three phases of the sensor period
         while not ph.truth().resting:
             v0 = ph.truth().state.quad_vel[2]
-            ph.step([ph.curve.output_for(hover * 0.9)] * 4, period)
+            ph.step([ph.curve.output_for(hover * 0.4)] * 4, period)
             assert ph.time < 60.0
         r = ph.truth().state.attitude
         # the body z axis' world z component times the measured specific force, less g: the
@@ -201,6 +202,74 @@ def test_the_accelerometer_over_a_sensor_period_keeps_the_velocity_change_of_an_
             if ph.truth().resting:
                 ph.step([ph.curve.output_for(hover * 1.2)] * 4, period)
     assert touched == 3
+
+
+def _tilt_deg(ph: BridgePhysics) -> float:
+    return math.degrees(math.acos(min(1.0, ph.truth().state.attitude[2][2])))
+
+
+def _foot_depths(ph: BridgePhysics) -> list[float]:
+    """How far each foot (under each rotor, in the plane of the quadrotor's centre) is below the
+    stand's top [m]."""
+    s = ph.truth().state
+    stand = ph.sim.world.stand
+    assert stand is not None and ph.sim.dynamics.motors is not None
+    r = s.attitude
+    return [stand[2] - (s.quad_pos[2] + r[2][0] * rotor.x + r[2][1] * rotor.y)
+            for rotor in rotor_layout(ph.sim.dynamics.motors)]
+
+
+def test_with_half_the_weight_in_thrust_the_stand_bears_the_feet_and_with_less_the_vehicle_rests() -> None:
+    """The stand's springs carry what the thrust does not (the mission's b adds 0.1 N): the
+    quadrotor sinks by that over their stiffness and stands still, level, on its feet (not frozen);
+    with less than half the weight in thrust it comes to rest (frozen) again."""
+    ph = pick_and_place_physics()
+    vehicle = ph.sim.plant.vehicle
+    weight = vehicle.total_mass * vehicle.gravity
+    z0 = ph.truth().state.quad_pos[2]
+    for _ in range(2000):
+        ph.step([_hover_output(ph, 0.8)] * 4, H)
+    truth = ph.truth()
+    assert not ph.sim.resting and truth.resting  # standing on its feet
+    carried = sum(truth.rotor_thrusts) + ph.sim.plant.thrust_disturbance
+    assert truth.state.quad_pos[2] - z0 == pytest.approx(-(weight - carried) / TIP_SUPPORT_STIFFNESS, rel=1e-3)
+    assert math.hypot(*truth.state.quad_vel) < 1e-6 and _tilt_deg(ph) < 1e-6
+    assert truth.specific_force[2] == pytest.approx(vehicle.gravity, rel=1e-6)  # standing still: +g up
+    for _ in range(500):
+        ph.step([_hover_output(ph, 0.3)] * 4, H)
+    assert ph.sim.resting
+
+
+@pytest.mark.parametrize("times_the_weight_moment", [0.5, 2.0])
+def test_on_its_feet_the_vehicle_tips_over_two_of_them_once_the_torque_beats_the_weight_they_bear(
+        times_the_weight_moment: float) -> None:
+    """Standing at 95 % of the weight in thrust, the feet bear 5 % of it: a roll torque below that
+    weight times the feet's lever (their y) leaves the vehicle standing level on its four feet (the
+    springs' give only); twice that tips it over the two feet on one side, which stay on the stand
+    while the other two rise off it — the frame turns as the autopilot's torque asks (a frozen stand
+    let PX4's rate loop wind up instead)."""
+    ph = pick_and_place_physics()
+    motors = ph.sim.dynamics.motors
+    assert motors is not None
+    lever = max(abs(rotor.y) for rotor in rotor_layout(motors))
+    vehicle = ph.sim.plant.vehicle
+    weight = vehicle.total_mass * vehicle.gravity
+    base = 0.95 * weight - ph.sim.plant.thrust_disturbance  # the rotors' total, with b
+    for _ in range(1500):
+        ph.step([_output_for_thrust(ph, base / 4)] * 4, H)
+    borne = weight - base - ph.sim.plant.thrust_disturbance
+    torque = times_the_weight_moment * borne * lever
+    delta = torque / (4 * lever)  # each rotor +- delta: a roll torque sum(y_i T_i) with |y_i| = lever
+    outputs = [_output_for_thrust(ph, base / 4 + math.copysign(delta, rotor.y)) for rotor in rotor_layout(motors)]
+    for _ in range(300):
+        ph.step(outputs, H)
+    depths = _foot_depths(ph)
+    if times_the_weight_moment < 1.0:
+        assert _tilt_deg(ph) < 0.1 and all(d > 0.0 for d in depths)
+    else:
+        assert _tilt_deg(ph) > 2.0
+        assert sum(d > 0.0 for d in depths) == 2 and max(depths) < 0.005  # two feet on the stand, a spring's give
+    assert ph.truth().resting and not ph.sim.resting
 
 
 def test_gripper_closes_on_the_object_in_reach_and_releases_it_on_the_surface() -> None:
@@ -271,6 +340,11 @@ def _over_the_box(tip_height: float) -> BridgePhysics:
     sim = mission_simulator(mission, turbulence=False, initial=start)
     sim.resting = False
     return BridgePhysics(sim, ThrustCurve(0.65, 0.15, 0.95), GripperOutput(1700.0, 1300.0))
+
+
+def _output_for_thrust(ph: BridgePhysics, thrust: float) -> float:
+    """The normalised output that makes one rotor's ``thrust`` [N]."""
+    return ph.curve.output_for(thrust / ph.thrust_max)
 
 
 def _hover_output(ph: BridgePhysics, fraction: float) -> float:

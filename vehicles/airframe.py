@@ -24,10 +24,14 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from aeromanip.controller.params import VehicleParams
-from aeromanip.controller.vec3 import ZERO, Vec3
+from aeromanip.controller.vec3 import ZERO, Vec3, cross
 from aeromanip.vehicles.motors import MOTOR_COUNT, MotorParams, MotorSet, torque_arms, wrench_of
 from aeromanip.vehicles.plant import Rhs, full_to_locked, locked_rhs, locked_to_full, plant_rhs
 from aeromanip.vehicles.rigid_body import RigidBodyParams, inverse, locked_inertia, torque_of_offset_force
+
+Contact = tuple[Vec3, Vec3]
+"""A surface's push on the locked body: (the point it acts at [m, body FLU, from the quadrotor's
+centre], the force [N, world])."""
 
 
 class RigidAirframe:
@@ -74,31 +78,31 @@ class RigidAirframe:
         return wrench_of(self._arms, self.motors.step_commands(thrust_commands))
 
     def step_field(self, s: list[float], thrust_commands: Sequence[float], disturbance: float, link_torque: Vec3,
-                   force: Vec3 | None, tip_force: Vec3 | None = None) -> Rhs:
+                   force: Vec3 | None, contacts: Sequence[Contact] = ()) -> Rhs:
         """One physics step's inputs at once: advance the motors holding ``thrust_commands`` [N]
         (:meth:`step_motors`) and return the vector field (:meth:`rhs`) with their mean thrust plus
         the thrust ``disturbance`` [N] along r and the held body torque (:meth:`held_torque`);
-        ``tip_force`` [N, world]: a force at the link tip (a surface supporting it; locked only),
-        which moves the centre of mass and turns the body (:meth:`tip_force_torque`)."""
+        ``contacts``: forces of surfaces on points of the locked body (the link tip on a box, the
+        feet on the stand), which move the centre of mass and turn the body (:meth:`contact_torque`)."""
         total, motor_torque = wrench_of(self._arms, self.motors.step_commands(thrust_commands))
         torque = self.held_torque(s, motor_torque, link_torque, force)
-        if tip_force is not None:
-            ex, ey, _ = self.tip_force_torque(s, tip_force)
-            torque = (torque[0] + ex, torque[1] + ey, torque[2])
-            force = tip_force if force is None else (force[0] + tip_force[0], force[1] + tip_force[1],
-                                                     force[2] + tip_force[2])
+        for point, push in contacts:
+            ex, ey, ez = self.contact_torque(s, point, push)
+            torque = (torque[0] + ex, torque[1] + ey, torque[2] + ez)
+            force = push if force is None else (force[0] + push[0], force[1] + push[1], force[2] + push[2])
         return self.rhs(total + disturbance, torque, link_torque, force)
 
-    def tip_force_torque(self, s: Sequence[float], tip_force: Vec3) -> Vec3:
-        """The body torque [N m] about the centre of mass of ``tip_force`` [N, world] at the link
-        tip, ``L - cm_offset`` below the centre of mass on the body z axis (locked link), at the
-        plant state ``s`` (21 floats)."""
+    def contact_torque(self, s: Sequence[float], point: Vec3, force: Vec3) -> Vec3:
+        """The body torque [N m] about the locked body's centre of mass of ``force`` [N, world] at
+        ``point`` [m, body FLU, from the quadrotor's centre] (the link tip: ``(0, 0, -L)``; the
+        centre of mass is ``cm_offset`` below the quadrotor on the body z axis), at the plant
+        state ``s`` (21 floats): ``(point + cm_offset e3) x R^T force``."""
         if not self.locked:
-            raise ValueError("joint: a force at the link tip needs a locked link")
-        v = self._vehicle
-        fx, fy, fz = tip_force
-        return torque_of_offset_force(-(v.link_length - v.cm_offset), (s[12] * fx + s[15] * fy + s[18] * fz,
-                                                                        s[13] * fx + s[16] * fy + s[19] * fz, 0.0))
+            raise ValueError("joint: a contact force needs a locked link")
+        fx, fy, fz = force
+        body = (s[12] * fx + s[15] * fy + s[18] * fz, s[13] * fx + s[16] * fy + s[19] * fz,
+                s[14] * fx + s[17] * fy + s[20] * fz)
+        return cross((point[0], point[1], point[2] + self._vehicle.cm_offset), body)
 
     def pack(self, s: list[float]) -> list[float]:
         """The integrated state: the plant's 21 floats (or, locked, the body's 15) and omega."""

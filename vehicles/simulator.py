@@ -44,9 +44,10 @@ import numpy as np
 from aeromanip.controller.params import ParameterError, VehicleParams, require_positive
 from aeromanip.controller.types import Command, VehicleState
 from aeromanip.controller.vec3 import ZERO, Vec3
-from aeromanip.vehicles.airframe import RigidAirframe
+from aeromanip.vehicles.airframe import Contact, RigidAirframe
 from aeromanip.vehicles.dynamics import IDEAL, VehicleDynamics
 from aeromanip.vehicles.limits import CommandLimits, saturate
+from aeromanip.vehicles.motors import MOTOR_COUNT
 from aeromanip.vehicles.plant import (
     Rhs,
     State,
@@ -94,6 +95,15 @@ TIP_SUPPORT_DAMPING = 160.0
 TIP_FRICTION = 0.6
 TIP_FRICTION_DAMPING = 100.0
 TIP_REST_THRUST_FRACTION = 0.5
+# The feet an autopilot's rigid body stands on (advance_motors): one under each rotor, in the plane
+# of the quadrotor's centre (which rests at the stand's height). While the rotors carry at least
+# TIP_REST_THRUST_FRACTION of the weight the stand bears the feet as a surface bears the tip
+# (tip_support_force shared out over them: the same stiffness and damping under the whole weight),
+# so the vehicle pivots and slides on its legs under the autopilot's torques; with less it rests.
+# A stand that held the airframe frozen until the thrust exceeded the weight let PX4's rate loop
+# wind up against a body that could not turn (PX4's own log: its estimate 1-2 deg off level, the
+# rate integrator growing from arming to 0.08-0.14, the motors 0.34 against 0.69; the vehicle
+# pitched 8-9 deg within 0.25 s of leaving the stand).
 
 
 def tip_support_force(depth: float, tip_vel_x: float, tip_vel_y: float, tip_vel_z: float) -> Vec3:
@@ -815,9 +825,8 @@ class SimulatedVehicle:
             countdown -= 1
             self._rate_countdown = countdown
             force = self._force(t, list_to_state(s)) if self._force is not None else None
-            support = self._tip_support(s)
-            self._s = tuple(unpack(rk4(step_field(list(s), commands, b, torque, force, support), t, pack(list(s)),
-                                       h)))
+            self._s = tuple(unpack(rk4(step_field(list(s), commands, b, torque, force, self._tip_contact(s)), t,
+                                       pack(list(s)), h)))
             self._tick()
             self._finish_step()
             self._record()
@@ -853,7 +862,7 @@ class SimulatedVehicle:
             s = self._s
             if self.resting:
                 total, _ = airframe.step_motors(commands)
-                if not self._lifts_off(total + b):
+                if not (self._lifts_off(total + b) or (self._on_stand(s) and self._flying_on_contact())):
                     rest = self._at_rest_force(g)
                     fx, fy, fz = fx + rest[0], fy + rest[1], fz + rest[2]
                     self._tick()
@@ -862,8 +871,8 @@ class SimulatedVehicle:
                 self.resting = False
             v0x, v0y, v0z = s[9], s[10], s[11]
             force = self._force(t, list_to_state(s)) if self._force is not None else None
-            support = self._tip_support(s)
-            self._s = tuple(airframe.unpack(self._rk4(airframe.step_field(list(s), commands, b, ZERO, force, support),
+            contacts = self._tip_contact(s) + self._foot_contacts(s)
+            self._s = tuple(airframe.unpack(self._rk4(airframe.step_field(list(s), commands, b, ZERO, force, contacts),
                                                       t, airframe.pack(list(s)), h)))
             self._tick()
             self._finish_step()
@@ -882,10 +891,45 @@ class SimulatedVehicle:
         s = self._s
         return (s[18] * gravity, s[19] * gravity, s[20] * gravity)
 
-    def _tip_support(self, s: State) -> Vec3 | None:
-        """The surface's force [N, world] on a locked link's tip below the surface under it
-        (:meth:`_surface_force`; None above it, or with an actuated joint)."""
-        return self._surface_force(s) if self.joint == "locked" else None
+    def _tip_contact(self, s: State) -> tuple[Contact, ...]:
+        """The surface's push on a locked link's tip below the surface under it
+        (:meth:`_surface_force`; none above it, or with an actuated joint)."""
+        if self.joint != "locked":
+            return ()
+        force = self._surface_force(s)
+        return () if force is None else (((0.0, 0.0, -self._plant.vehicle.link_length), force),)
+
+    @property
+    def standing(self) -> bool:
+        """Whether the vehicle stands on something: at rest (:attr:`resting`), or on its feet on the
+        launch stand, which bears part of its weight (:meth:`_foot_contacts`)."""
+        return self.resting or bool(self._foot_contacts(self._s))
+
+    def _on_stand(self, s: State) -> bool:
+        """Whether the quadrotor is over the launch stand (within its radius)."""
+        stand = self.world.stand
+        return stand is not None and (s[6] - stand[0]) ** 2 + (s[7] - stand[1]) ** 2 <= STAND_RADIUS**2
+
+    def _foot_contacts(self, s: State) -> tuple[Contact, ...]:
+        """The launch stand's push on the feet below its top (one under each rotor, see the
+        comment at TIP_REST_THRUST_FRACTION) of a locked rigid body over it: :func:`tip_support_force` of each
+        foot's depth and velocity, shared out over the feet (none off the stand)."""
+        stand = self.world.stand
+        if stand is None or self._airframe is None or self.joint != "locked" or not self._on_stand(s):
+            return ()
+        r00, r01, _, r10, r11, _, r20, r21, _ = s[12:21]
+        wx, wy, wz = self._airframe.world_rate(s)
+        out = []
+        for rotor in self._airframe.motors.rotors:
+            # the foot from the quadrotor's centre, world frame: R (x, y, 0)
+            ox, oy, oz = r00 * rotor.x + r01 * rotor.y, r10 * rotor.x + r11 * rotor.y, r20 * rotor.x + r21 * rotor.y
+            depth = stand[2] - (s[8] + oz)
+            if depth <= 0.0:
+                continue
+            vx, vy, vz = s[9] + wy * oz - wz * oy, s[10] + wz * ox - wx * oz, s[11] + wx * oy - wy * ox
+            fx, fy, fz = tip_support_force(depth, vx, vy, vz)
+            out.append(((rotor.x, rotor.y, 0.0), (fx / MOTOR_COUNT, fy / MOTOR_COUNT, fz / MOTOR_COUNT)))
+        return tuple(out)
 
     def _surface_force(self, s: State) -> Vec3 | None:
         """The surface's force [N, world] on the link's tip below the surface under it
@@ -897,11 +941,11 @@ class SimulatedVehicle:
             return None
         return tip_support_force(depth, s[3], s[4], s[5])
 
-    def _tip_supported(self) -> bool:
-        """Whether a link tip touching a surface is borne by it while the vehicle flies (a locked
-        link with at least TIP_REST_THRUST_FRACTION of the weight in vertical thrust: the gripper
-        resting on a box, the vehicle free to pivot and slide, :meth:`_tip_support`), rather than
-        landing on it (:meth:`touch_down`)."""
+    def _flying_on_contact(self) -> bool:
+        """Whether a surface the vehicle touches bears it while it flies (a locked link with at
+        least TIP_REST_THRUST_FRACTION of the weight in vertical thrust: the gripper resting on a
+        box, the feet on the stand, the vehicle free to pivot and slide, :meth:`_tip_contact`,
+        :meth:`_foot_contacts`), rather than it landing there (:meth:`touch_down`)."""
         if self.joint != "locked" or self._airframe is None:
             return False
         veh = self._plant.vehicle
@@ -910,9 +954,9 @@ class SimulatedVehicle:
 
     def touch_down(self) -> bool:
         """Ground contact of :meth:`advance_motors`: when the quadrotor, moving down, reaches the
-        launch stand (within its radius), or the link tip reaches the pad or ground under it with
+        launch stand (within its radius), or the link tip reaches the pad or ground under it, with
         less than TIP_REST_THRUST_FRACTION of the weight in thrust (a landing; with more, the
-        surface bears the tip, :meth:`_tip_support`), the vehicle comes to rest on it: raised onto
+        surface bears the feet or the tip, :meth:`_flying_on_contact`), the vehicle comes to rest on it: raised onto
         the surface as it is (its attitude does not jump, which an IMU could not follow), its
         velocities and body rate zero (an impact, which the accelerometer measures; the speed at
         contact is kept in :attr:`touchdowns`). True when it touched down in this step."""
@@ -920,12 +964,13 @@ class SimulatedVehicle:
         if self.resting or s[11] > 0.0:
             return False
         stand = self.world.stand
+        if self._flying_on_contact():
+            return False
         lift = -math.inf  # how far the vehicle rises to stand on what it touched
-        if (stand is not None and (s[6] - stand[0]) ** 2 + (s[7] - stand[1]) ** 2 <= STAND_RADIUS**2
-                and s[8] <= stand[2]):
+        if stand is not None and self._on_stand(s) and s[8] <= stand[2]:
             lift = stand[2] - s[8]
         surface = surface_height(self.world, s[0], s[1])
-        if s[2] <= surface and not self._tip_supported():
+        if s[2] <= surface:
             lift = max(lift, surface - s[2])
         if lift == -math.inf:
             return False

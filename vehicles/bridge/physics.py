@@ -49,7 +49,8 @@ class GripperEvent:
 class Truth:
     """The true state at time ``t`` [s]: the state, the body rate [rad/s, FLU], the specific
     force an IMU at the quadrotor measures [m/s^2, FLU], the load mass at the link tip [kg], the
-    object held (None: none), resting on a surface, each rotor's thrust [N]."""
+    object held (None: none), resting on a surface or standing on its feet on the launch stand
+    (:attr:`vehicles.simulator.SimulatedVehicle.standing`), each rotor's thrust [N]."""
 
     t: float
     state: VehicleState
@@ -129,4 +130,4 @@ class BridgePhysics:
         sim = self.sim
         thrusts = sim.motor_thrusts
         return Truth(sim.time, sim.true_state(), sim.body_rate, sim.specific_force, sim.plant.vehicle.load_mass,
-                     sim.held_object, sim.resting, tuple(thrusts) if thrusts is not None else ())
+                     sim.held_object, sim.standing, tuple(thrusts) if thrusts is not None else ())
