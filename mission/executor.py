@@ -24,7 +24,7 @@ from dataclasses import dataclass, field, replace
 
 from aeromanip.controller.decoupled import DecoupledController, dist_est_force
 from aeromanip.controller.types import DistEst, RefSample, VehicleState
-from aeromanip.controller.vec3 import E3, ZERO, Vec3, norm, scale, sub
+from aeromanip.controller.vec3 import E3, ZERO, Vec3, axpy, norm, scale, sub
 from aeromanip.mission.events import (
     Aborted,
     EventSink,
@@ -272,6 +272,21 @@ def liftoff_acceleration(samples: deque[tuple[float, Vec3]], t: float, velocity:
         if t - ts >= LAUNCH_ACC_WINDOW:
             return scale(1.0 / (t - ts), sub(velocity, vs))
     return ZERO
+
+
+def state_carried(state: VehicleState, acceleration: Vec3, seconds: float) -> VehicleState:
+    """``state`` ``seconds`` [s] later, quadrotor and load moving together at constant
+    ``acceleration`` [m/s^2] (the attitude kept): positions ``+ v s + a s^2 / 2``, velocities
+    ``+ a s``; ``state`` itself for ``seconds`` 0."""
+    if seconds == 0.0:
+        return state
+    if not seconds > 0.0:
+        raise ValueError(f"state delay: expected >= 0 s, got {seconds}")
+    half = 0.5 * seconds * seconds
+    return VehicleState(axpy(half, acceleration, axpy(seconds, state.quad_vel, state.quad_pos)),
+                        axpy(seconds, acceleration, state.quad_vel),
+                        axpy(half, acceleration, axpy(seconds, state.load_vel, state.load_pos)),
+                        axpy(seconds, acceleration, state.load_vel), state.attitude)
 
 
 class MissionExecutor:
@@ -582,13 +597,20 @@ class MissionExecutor:
         self._script = self._abort_script()
         self._stopping = True
 
-    def lifted_off(self, t: float, state: VehicleState) -> None:
-        """The vehicle's ground phase is over: end the "liftoff" wait, the take-off starts from ``state``."""
+    def lifted_off(self, t: float, state: VehicleState, state_delay: float = 0.0) -> None:
+        """The vehicle's ground phase is over: end the "liftoff" wait, the take-off starts from
+        ``state`` — as reported ``state_delay`` [s] ago (a compensation stage's state delay), so
+        carried over that delay at its velocity and lift-off acceleration (:func:`state_carried`):
+        where the vehicle is at ``t``, as the compensated law predicts it. A take-off launched from
+        the late state itself started the reference where the vehicle had been (ArduPilot over the
+        bridge with its identified 0.1 s: the law saw 3 cm of height error at the first tick,
+        cut the thrust by 30 % and rang at up to 3 rad/s for 0.2 s)."""
         self._t = t
         if self.reference.phase.name != "liftoff" or self._aborting:
             return
-        self._liftoff_state = state
         self._liftoff_acc = liftoff_acceleration(self._ground_velocities, t, state.quad_vel)
+        state = state_carried(state, self._liftoff_acc, state_delay)
+        self._liftoff_state = state
         self.emit(t, "liftoff", None, LiftedOff(t - self._phase_started, state.quad_pos, state.quad_vel))
         self._next_phase(t)
 

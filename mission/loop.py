@@ -85,7 +85,7 @@ class Director(Protocol):
 
     def take_dist_est_reset(self) -> Vec3 | None: ...
 
-    def lifted_off(self, t: float, state: VehicleState) -> None: ...
+    def lifted_off(self, t: float, state: VehicleState, state_delay: float = 0.0) -> None: ...
 
 
 StopCheck = Callable[[float, VehicleState], "str | None"]
@@ -252,11 +252,13 @@ class Peaks:
 class LoopHooks:
     """What a real vehicle adds to the loop: the per-tick stop check (failsafes), pacing, and
     ``airborne`` for a vehicle whose take-off starts with a ground phase of its own (the MAVLink
-    backends: thrust ramp, level attitude): False until it has lifted off. Until then the
+    backends: thrust ramp, the attitude it stands at): False until it has lifted off. Until then the
     controller's commands are not flown, so at lift-off the loop restarts the disturbance
     estimate, from the hover thrust the ground phase measured (``hover_thrust`` [N], None: not
     measured; :meth:`DecoupledController.dist_est_for_hover`) or else from zero, and tells the
-    director (:meth:`Director.lifted_off`)."""
+    director (:meth:`Director.lifted_off`, with the compensation stage's state delay). A
+    compensation stage's memory is kept: it learned what the vehicle applied, the ground phase's
+    thrust and no rates."""
 
     stop_check: StopCheck | None = None
     pace: Pacer | None = None
@@ -336,11 +338,13 @@ def run_loop(
         if on_ground and hooks.airborne is not None and hooks.airborne():
             on_ground = False
             hover = None if hooks.hover_thrust is None else hooks.hover_thrust()
-            # the estimate integrated errors the vehicle could not fly: restart it
+            # the estimate integrated errors the vehicle could not fly: restart it. The stage's
+            # memory stays: it holds what the ground phase flew (its thrust, no rates), which is
+            # what the prediction over the state delay needs; the take-off starts where that
+            # prediction puts the vehicle, not where the late state had it
             ctrl = director.controller
             dist_est = ctrl.zero_dist_est() if hover is None else ctrl.dist_est_for_hover(hover)
-            memory = None
-            director.lifted_off(t, state)
+            director.lifted_off(t, state, 0.0 if stage is None else stage.params.response.state_delay)
         if pending:
             outcome = vehicle.action_outcome()
             if outcome is not None:

@@ -127,7 +127,7 @@ class ScenarioScript:
     def stop(self, t: float, reason: str) -> None:
         self.done = True
 
-    def lifted_off(self, t: float, state: VehicleState) -> None:
+    def lifted_off(self, t: float, state: VehicleState, state_delay: float = 0.0) -> None:
         """A scenario flies the simulator, which has no ground phase."""
 
     def take_dist_est_reset(self) -> Vec3 | None:

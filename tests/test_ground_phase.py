@@ -11,18 +11,33 @@ from collections import deque
 from collections.abc import Callable
 
 import pytest
+from aeromanip.controller.heading import attitude_from
 from aeromanip.controller.types import VehicleState
 from aeromanip.controller.vec3 import norm, sub
 from aeromanip.mission.events import LiftedOff, MissionEvent
-from aeromanip.mission.executor import LIFTOFF_WAIT, MissionExecutor, liftoff_acceleration, tip_fence_floor
+from aeromanip.mission.executor import (
+    LIFTOFF_WAIT,
+    MissionExecutor,
+    liftoff_acceleration,
+    state_carried,
+    tip_fence_floor,
+)
 from aeromanip.mission.mission_file import load_example
 from aeromanip.mission.runner import mission_controller
+from aeromanip.vehicles.mavlink.frames import (
+    attitude_from_quaternion_ned_frd,
+    quaternion_ned_frd_from_attitude,
+    tilt_from_quaternion,
+    yaw_ned_from_quaternion,
+)
 from aeromanip.vehicles.mavlink.ground_phase import (
     GRAVITY,
+    STANDING_TILT_LIMIT,
     GroundPhase,
     GroundPhaseParams,
     ground_thrust,
     onset_lag_s,
+    standing_attitude,
 )
 from aeromanip.vehicles.simulator import rest_state
 from hypothesis import given, settings
@@ -214,6 +229,30 @@ def test_onset_lag_is_the_rigid_body_rise_time() -> None:
     assert GRAVITY * r / h * lag**3 / 6.0 == pytest.approx(params.onset_m)
 
 
+@settings(max_examples=60, deadline=None)
+@given(tilt=st.floats(0.0, 0.5), azimuth=st.floats(-math.pi, math.pi), heading=st.floats(-math.pi, math.pi),
+       scale=st.floats(0.5, 2.0))
+def test_the_ground_phase_holds_the_attitude_the_vehicle_stands_at_up_to_the_tilt_limit(
+        tilt: float, azimuth: float, heading: float, scale: float) -> None:
+    """The tilt of a MAVLink quaternion is the angle of the body z axis from the vertical (the
+    rotation matrix's, any frame); up to STANDING_TILT_LIMIT the ground phase's target is the
+    estimate itself (normalised: no attitude error for the rate loop to integrate on the ground),
+    beyond it level at the estimate's yaw."""
+    r_dir = (math.sin(tilt) * math.cos(azimuth), math.sin(tilt) * math.sin(azimuth), math.cos(tilt))
+    q = quaternion_ned_frd_from_attitude(attitude_from(r_dir, heading))
+    assert tilt_from_quaternion(q) == pytest.approx(tilt, abs=1e-7)
+    m = attitude_from_quaternion_ned_frd(q)
+    assert math.cos(tilt_from_quaternion(q)) == pytest.approx(m[2][2], abs=1e-12)
+    held = standing_attitude(tuple(scale * c for c in q))  # type: ignore[arg-type]
+    if tilt <= STANDING_TILT_LIMIT - 1e-9:
+        assert held == pytest.approx(q, abs=1e-12)
+    elif tilt > STANDING_TILT_LIMIT + 1e-9:
+        assert tilt_from_quaternion(held) == pytest.approx(0.0, abs=1e-7)
+        assert math.cos(yaw_ned_from_quaternion(held) - yaw_ned_from_quaternion(q)) == pytest.approx(1.0, abs=1e-9)
+    with pytest.raises(ValueError, match="non-zero quaternion"):
+        standing_attitude((0.0, 0.0, 0.0, 0.0))
+
+
 def test_bad_ground_phase_parameters_are_refused() -> None:
     with pytest.raises(ValueError, match="start_frac"):
         GroundPhaseParams(start_frac=1.2)
@@ -274,6 +313,45 @@ def test_the_take_off_starts_at_the_acceleration_the_vehicle_lifted_off_with() -
     acc = ex.reference.sample(t).quad_pos[2]
     assert acc == pytest.approx((0.0, 0.0, -1.3), abs=1e-9)
     assert liftoff_acceleration(deque([(0.0, (0.0, 0.0, 0.0))]), 0.05, (0.0, 0.0, 1.0)) == (0.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.1])
+def test_a_late_state_launches_the_take_off_from_where_the_vehicle_is_now(delay: float) -> None:
+    """A compensation stage's state is ``delay`` old: the take-off starts from it carried over the
+    delay at its velocity and the lift-off acceleration, which for a vehicle climbing at constant
+    acceleration is its true state at the tick (the reported one is where it was)."""
+    ex = _executor([])
+    acc, t = -1.3, 0.0
+
+    def truth(time: float) -> VehicleState:  # launched at 1.5 m/s at t = 3 s, braking at 1.3 m/s^2
+        tau = max(0.0, time - 3.0)
+        return _state((0.02, 0.0, 1.5 * tau + 0.5 * acc * tau * tau), (0.0, 0.0, 1.5 + acc * tau))
+
+    for k in range(200):
+        t = k * DT
+        ex.update(t, truth(t - delay), (0.0, 0.0, 0.0))
+    ex.lifted_off(t, truth(t - delay), delay)
+    ref = ex.reference.sample(t)
+    now = truth(t)
+    assert norm(sub(ref.quad_pos[0], now.quad_pos)) < 1e-9 and norm(sub(ref.quad_pos[1], now.quad_vel)) < 1e-9
+    with pytest.raises(ValueError, match="state delay"):
+        state_carried(now, (0.0, 0.0, 0.0), -0.1)
+
+
+@settings(max_examples=40, deadline=None)
+@given(s1=st.floats(0.0, 0.3), s2=st.floats(0.0, 0.3), az=st.floats(-5.0, 5.0), vz=st.floats(-2.0, 2.0))
+def test_carrying_a_state_twice_is_carrying_it_once_over_both_delays(s1: float, s2: float, az: float,
+                                                                     vz: float) -> None:
+    """Constant acceleration: carried s1 then s2 is carried s1 + s2; the link keeps its length."""
+    a = (0.3, -0.2, az)
+    start = _state((0.1, 0.2, 0.5), (0.4, 0.0, vz))
+    twice = state_carried(state_carried(start, a, s1), a, s2)
+    once = state_carried(start, a, s1 + s2)
+    for x, y in zip((*twice.quad_pos, *twice.quad_vel, *twice.load_pos), (*once.quad_pos, *once.quad_vel,
+                                                                          *once.load_pos), strict=True):
+        assert x == pytest.approx(y, abs=1e-12)
+    assert norm(sub(once.quad_pos, once.load_pos)) == pytest.approx(norm(sub(start.quad_pos, start.load_pos)),
+                                                                     abs=1e-12)
 
 
 def test_no_lift_off_within_the_wait_aborts_and_lands() -> None:

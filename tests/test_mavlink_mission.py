@@ -204,6 +204,14 @@ def test_the_mission_completes_over_mavlink(procs, tmp_path: Path, autopilot: st
         topics = tuple(sorted(r.topics))
         info = r.run_info
         summary = r.summary
+        lifted = [e["t"] for e in r.records("/mission/events") if e["kind"] == "liftoff"]
+        applied = [c for c in r.records("/command/applied") if c["tick"] == "control"]
+    # nothing but the ground phase's own setpoints went out before the take-off, not even at the
+    # tick that detected the lift-off (its command came from a law wound up on the ground: on
+    # ArduPilot over the bridge 2.8 rad/s went out for that tick)
+    assert len(lifted) == 1 and applied[0]["t"] < lifted[0]
+    assert all(c["quad_rate"] == [0.0, 0.0, 0.0] for c in applied if c["t"] < lifted[0])
+    assert any(c["quad_rate"] != [0.0, 0.0, 0.0] for c in applied if c["t"] >= lifted[0])
     assert topics == sim_channels(mission, tmp_path)
     assert backend in str(info)
     assert summary["outcome"] == "success" and summary["link"]["loop_rate_hz"] > 0.0

@@ -17,10 +17,11 @@ setpoint is sent again at 20 Hz for at most that wait.
 The ground phase (``vehicles/mavlink/ground_phase.py``; ArduPilot integrates body-rate setpoints
 into its attitude target while the frame still stands on the ground, then jumps at lift-off):
 from entering the control mode until lift-off is detected, the stream carries an attitude
-quaternion (type_mask 7: rates ignored, attitude and thrust used), level at the yaw the vehicle
-stood at, with the ground phase's own thrust ramp (not the controller's thrust: on the ground the
-controller cannot move the vehicle and winds up); from lift-off on, the controller's body rates
-and thrust (type_mask 128).
+quaternion (type_mask 7: rates ignored, attitude and thrust used), the attitude the estimate says
+the vehicle stands at (``standing_attitude``: no error for the rate loop to wind up against a frame
+the ground holds; level beyond 5 deg), with the ground phase's own thrust ramp (not the
+controller's thrust: on the ground the controller cannot move the vehicle and winds up); from
+lift-off on, the controller's body rates and thrust (type_mask 128).
 """
 
 from __future__ import annotations
@@ -46,9 +47,8 @@ from aeromanip.vehicles.mavlink.frames import (
     level_quaternion_ned,
     ned_to_enu,
     world_rate_to_body_frd,
-    yaw_ned_from_quaternion,
 )
-from aeromanip.vehicles.mavlink.ground_phase import GroundPhase, GroundPhaseParams, ground_thrust
+from aeromanip.vehicles.mavlink.ground_phase import GroundPhase, GroundPhaseParams, ground_thrust, standing_attitude
 from aeromanip.vehicles.mavlink.link import GCS_COMPONENT_ID, GCS_SYSTEM_ID, LinkError, mavlink
 from aeromanip.vehicles.mavlink.preflight import (
     LinkSnapshot,
@@ -210,13 +210,18 @@ class MavlinkBackend(abc.ABC):
         """The ground phase's parameters (default: the profile's spool-up time, the rest stock)."""
         self._ground: GroundPhase | None = None
         self._rest_z: float | None = None
-        self._rest_yaw_ned = 0.0
+        self._standing_att_ned: Quaternion | None = None
+        """The ground phase's attitude target: the estimate's while the vehicle stands below the
+        ground floor (:func:`standing_attitude`), then held to the lift-off."""
         self.liftoff_time: float | None = None
         """Vehicle time at which the ground phase ended (lift-off detected), None before."""
         self.measured_hover_norm: float | None = None
         """The hover thrust (normalised) the ground phase measured at the rise onset, None before."""
         self.sent_thrust_norm: float | None = None
         """The thrust (normalised) of the last setpoint sent."""
+        self.sent_command_rates = False
+        """Whether the last setpoint carried the command's body rates (False: the ground phase's
+        attitude target, or nothing sent yet)."""
         self._last_target: AttitudeTarget | None = None
         self._last_send_host = 0.0
         self._waits = 0
@@ -501,7 +506,7 @@ class MavlinkBackend(abc.ABC):
     def apply(self, command: Command) -> None:
         """Send ``command`` (newtons -> normalised through the hover calibration) as body rates
         (world rate -> body FRD with the latest attitude) and thrust; during the ground phase the
-        command's rates are not sent: a level attitude at the rest yaw goes out, with the
+        command's rates are not sent: the attitude it stands at goes out (:func:`standing_attitude`), with the
         command's thrust until armed (PX4 wants a stream before arming), then with the ground
         phase's own thrust (:func:`ground_thrust`). No-op once the stream is stopped. A joint
         torque cannot be sent and is dropped (``torque_ignored``)."""
@@ -514,24 +519,28 @@ class MavlinkBackend(abc.ABC):
         thrust = self.calibration.to_normalised(command.thrust)
         with self._cv:
             pos, att = self._position, self._attitude
-        if self._ground_phase and pos is not None and att is not None and self.armed:
-            thrust = self._ground_step(-pos.value[0][2], -pos.value[1][2], att.value)
-        if self._ground_phase:
-            yaw = self._rest_yaw_ned if self._ground is not None or att is None else yaw_ned_from_quaternion(att.value)
-            target: AttitudeTarget = (ap.TYPEMASK_RATES_IGNORE, level_quaternion_ned(yaw), (0.0, 0.0, 0.0), thrust)
+        # the tick that detects the lift-off still goes out as the ground phase's: its command
+        # comes from a law that wound up on the ground (the loop restarts it at the next tick)
+        ground = self._ground_phase
+        if ground and pos is not None and att is not None and self.armed:
+            thrust = self._ground_step(-pos.value[0][2], -pos.value[1][2])
+        if ground:
+            if att is not None and (self._ground is None or not self._ground.above_floor):
+                self._standing_att_ned = standing_attitude(att.value)  # as it stands, until the thrust bears it
+            held = self._standing_att_ned if self._standing_att_ned is not None else level_quaternion_ned(0.0)
+            target: AttitudeTarget = (ap.TYPEMASK_RATES_IGNORE, held, (0.0, 0.0, 0.0), thrust)
         else:
             rates_frd = world_rate_to_body_frd(command.quad_rate, self._latest_attitude())
             target = (ap.RATES_AND_THRUST_TYPE_MASK, (1.0, 0.0, 0.0, 0.0), rates_frd, thrust)
         self._send_target(target)
 
-    def _ground_step(self, z: float, climb_rate: float, q_ned_frd: Quaternion) -> float:
+    def _ground_step(self, z: float, climb_rate: float) -> float:
         """One step of the ground phase with the vehicle at height ``z`` climbing at ``climb_rate``
         (z up): the thrust to send (normalised); ends the phase at lift-off."""
         now = self.time
         if self._ground is None or self._rest_z is None:
             self._ground = GroundPhase(now)
             self._rest_z = z
-            self._rest_yaw_ned = yaw_ned_from_quaternion(q_ned_frd)
         params = self.ground_params or GroundPhaseParams(spool_s=self.profile.spool_up_s)
         self._ground = ground_thrust(params, self._ground, now, z - self._rest_z, climb_rate,
                                      self.calibration.hover_norm)
@@ -550,6 +559,7 @@ class MavlinkBackend(abc.ABC):
     def _send_target(self, target: AttitudeTarget) -> None:
         self._last_target = target
         self.sent_thrust_norm = target[3]
+        self.sent_command_rates = target[0] == ap.RATES_AND_THRUST_TYPE_MASK
         self._last_send_host = time.monotonic()
         self._send_attitude_target(target)
 
@@ -565,7 +575,7 @@ class MavlinkBackend(abc.ABC):
 
     @property
     def in_ground_phase(self) -> bool:
-        """Whether setpoints still go out as the ground phase's level attitude (before lift-off)."""
+        """Whether setpoints still go out as the ground phase's attitude and thrust (before lift-off)."""
         return self._ground_phase
 
     @property
@@ -744,6 +754,7 @@ class MavlinkBackend(abc.ABC):
         self._ground_phase = True
         self._ground = None
         self._rest_z = None
+        self._standing_att_ned = None
         self.measured_hover_norm = None
         lead = self.profile.stream_before_mode_s
         for attempt in range(attempts):

@@ -146,6 +146,14 @@ def heading_enu_from_quaternion(q_ned_frd: Quaternion) -> float:
     return yaw_ned_to_heading_enu(yaw_ned_from_quaternion(q_ned_frd))
 
 
+def tilt_from_quaternion(q_ned_frd: Quaternion) -> float:
+    """The tilt [rad] of a MAVLink attitude quaternion (FRD -> NED): the angle between the body's
+    z axis (down) and NED's down, ``acos(1 - 2 (x^2 + y^2))`` of the unit quaternion."""
+    w, x, y, z = q_ned_frd
+    n = w * w + x * x + y * y + z * z
+    return math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y) / n)))
+
+
 def level_quaternion_ned(yaw_ned: float) -> Quaternion:
     """The MAVLink attitude quaternion (FRD -> NED) of a level vehicle facing ``yaw_ned`` [rad]."""
     return (math.cos(0.5 * yaw_ned), 0.0, 0.0, math.sin(0.5 * yaw_ned))

@@ -1,7 +1,8 @@
 """The ground phase of a take-off over MAVLink: what goes out between arming and lift-off, when
 the vehicle counts as lifted off, and the hover thrust it measured on the way. Pure functions of
 the vehicle time, the measured height above the rest position and the climb rate; the backend
-sends the thrust as a level attitude quaternion (type_mask 7), never as body rates.
+sends the thrust with an attitude quaternion (type_mask 7), never as body rates: the attitude the
+vehicle stands at by its estimate (:func:`standing_attitude`).
 
 Why not the controller's command: on the ground the mission's controller cannot move the
 vehicle, so its position error and disturbance estimate wind up; ArduPilot integrates body rates
@@ -56,7 +57,41 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+from aeromanip.vehicles.mavlink.frames import (
+    Quaternion,
+    level_quaternion_ned,
+    tilt_from_quaternion,
+    yaw_ned_from_quaternion,
+)
+
 GRAVITY = 9.80665
+
+
+STANDING_TILT_LIMIT = math.radians(5.0)
+"""Largest estimated tilt [rad] the ground phase holds as the vehicle stands (:func:`standing_attitude`)."""
+
+
+def standing_attitude(q_ned_frd: Quaternion, tilt_limit: float = STANDING_TILT_LIMIT) -> Quaternion:
+    """The attitude target [MAVLink quaternion FRD -> NED] of the ground phase for a vehicle whose
+    estimated attitude is ``q_ned_frd`` while it stands: that attitude itself (normalised) when its
+    tilt is at most ``tilt_limit``, else level at its yaw.
+
+    Why not level: the estimate of a vehicle standing level is rarely level. PX4's EKF2 over the
+    bridge, the accelerometer with its turn-on bias, puts it 1-2 deg off; a level target is then an
+    attitude error the rate loop cannot close while the ground holds the frame, and PX4 integrates
+    it from arming on (its land detector clears at the first thrust in an attitude-controlled
+    mode: PX4's own log showed the rate integrator at 0.08-0.14 after 5.5 s and the motors at 0.34
+    against 0.69; released, the vehicle pitched 8-9 deg in 0.25 s). Held at the estimate's own
+    attitude there is no error to integrate, and the vehicle lifts off as it stands. A tilt above
+    the limit is a slope or a bad estimate: level is the better target there."""
+    w, x, y, z = q_ned_frd
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if not n > 0.0:
+        raise ValueError(f"attitude: expected a non-zero quaternion, got {q_ned_frd}")
+    unit = (w / n, x / n, y / n, z / n)
+    if tilt_from_quaternion(unit) > tilt_limit:
+        return level_quaternion_ned(yaw_ned_from_quaternion(unit))
+    return unit
 
 
 @dataclass(frozen=True)

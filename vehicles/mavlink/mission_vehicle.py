@@ -155,8 +155,8 @@ class MissionVehicle:
         cal = b.calibration
         sent = b.sent_thrust_norm
         thrust = cal.to_newtons(sent if sent is not None else cal.to_normalised(command.thrust))
-        # the ground phase sends its own thrust with a level attitude, not the command
-        self._applied = Command(thrust, ZERO if b.in_ground_phase else command.quad_rate, ZERO)
+        # the ground phase sends its own thrust with the attitude the vehicle stands at, not the command
+        self._applied = Command(thrust, command.quad_rate if b.sent_command_rates else ZERO, ZERO)
         self.ticks.append((time.monotonic(), b.time))
 
     def advance(self, duration: float) -> None:
