@@ -917,6 +917,8 @@ class SimulatedVehicle:
         stand = self.world.stand
         if stand is None or self._airframe is None or self.joint != "locked" or not self._on_stand(s):
             return ()
+        if s[8] - stand[2] >= self._airframe.motor_params.arm_length:  # no foot can reach down that far
+            return ()
         r00, r01, _, r10, r11, _, r20, r21, _ = s[12:21]
         wx, wy, wz = self._airframe.world_rate(s)
         out = []
