@@ -98,8 +98,8 @@ LIFT_CHECK_NOISE_WINDOW = 2.0  # s
 LIFT_CHECK_GRIPPER_WAIT = 0.35
 # Longest wait on the ground for a vehicle with a ground phase to lift off [s] (then: abort).
 LIFTOFF_WAIT = 30.0
-# Peak deceleration [m/s^2] of the take-off reference that starts at the lift-off velocity.
-LAUNCH_BRAKE_ACC = 3.0
+# Bound on the lift-off acceleration [m/s^2] the take-off reference starts at (its norm is clipped to it).
+LAUNCH_MAX_START_ACC = 3.0
 # The lift-off acceleration the take-off reference starts with is the reported velocity's change
 # over at least this long before the lift-off [s] (the ground phase has cut its thrust by then:
 # ArduCopter SITL was handed over at 1.2 m/s decelerating ~1.3 m/s^2; a reference starting at zero
@@ -377,7 +377,7 @@ class MissionExecutor:
         """The take-off from the lift-off state (position, velocity and acceleration) to ``end``."""
         st = self._liftoff_state
         assert st is not None
-        path = launch(st.quad_pos, st.quad_vel, end, speed, LAUNCH_BRAKE_ACC, self._liftoff_acc)
+        path = launch(st.quad_pos, st.quad_vel, end, speed, LAUNCH_MAX_START_ACC, self._liftoff_acc)
         dir_path = self._direction(phase_dir, path.duration)
         phase = Phase("takeoff", None, path, dir_path, path.duration)
         self._pos, self._dir = end, phase.end_dir

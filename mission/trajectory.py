@@ -76,73 +76,168 @@ def segment_derivatives(start: Vec3, end: Vec3, duration: float, u: float) -> De
     return (axpy(s, d, start), scale(s1 / T, d), scale(s2 / (T * T), d), scale(s3 / (T * T * T), d))
 
 
-def septic_integral(u: float) -> float:
-    """The integral of the septic from 0 to ``u`` (clamped to [0, 1]): 1/2 at u = 1."""
-    u = min(max(u, 0.0), 1.0)
-    return u**5 * (7.0 - 14.0 * u + 10.0 * u * u - 2.5 * u**3)
+# The degree-7 two-point Hermite basis on [0, 1] (coefficients of w^0 .. w^7) that carries a start
+# velocity and acceleration: h1 = w (1 - w)^4 (1 + 4w + 10w^2) has h1'(0) = 1 and h2 = w^2/2 (1 - w)^4
+# (1 + 4w) has h2''(0) = 1; every other value and derivative up to the third is 0 at both ends.
+# With the septic s (position 0 -> 1) they span the degree-7 paths with a given position, velocity
+# and acceleration (jerk 0) at the start and rest at the end.
+SEPTIC_COEFFS = (0.0, 0.0, 0.0, 0.0, 35.0, -84.0, 70.0, -20.0)
+HERMITE_VEL_COEFFS = (0.0, 1.0, 0.0, 0.0, -20.0, 45.0, -36.0, 10.0)
+HERMITE_ACC_COEFFS = (0.0, 0.0, 0.5, 0.0, -5.0, 10.0, -7.5, 2.0)
+# How far a launch may carry the vehicle beyond its end along the climb before turning back [m].
+LAUNCH_OVERSHOOT = 0.01
+# Over how long a launch carries the lift-off acceleration away [s] (its jerk peaks at 7.35 |a0| / this).
+LAUNCH_ACC_TIME = 0.5
+# Candidate launch durations scanned, as multiples of the rest-to-rest climb's (geometric grid),
+# and the points of [0, 1] each candidate's peaks are sampled at.
+_LAUNCH_SCAN = np.geomspace(0.05, 4.0, 64)
+_LAUNCH_SAMPLES = np.linspace(0.0, 1.0, 257)
 
 
-def launch_blend(w: float) -> tuple[float, float, float, float]:
-    """(G, g, g', g'') at ``w`` in [0, 1] of ``g(w) = w (1 + 3w) (1 - w)^3 = w - 6w^3 + 8w^4 - 3w^5``
-    and its integral ``G`` from 0: the shape that carries a launch's initial acceleration away
-    (``g(0) = 0``, ``g'(0) = 1``, ``g''(0) = 0``; ``g``, ``g'``, ``g''`` all 0 at 1; ``G(1) = 1/10``)."""
-    w2 = w * w
-    w3 = w2 * w
-    return (0.5 * w2 - 1.5 * w2 * w2 + 1.6 * w2 * w3 - 0.5 * w3 * w3, w - 6.0 * w3 + 8.0 * w2 * w2 - 3.0 * w2 * w3,
-            1.0 - 18.0 * w2 + 32.0 * w3 - 15.0 * w2 * w2, -36.0 * w + 96.0 * w2 - 60.0 * w3)
+def launch_coefficients(start: Vec3, velocity: Vec3, end: Vec3, duration: float) -> tuple[tuple[float, ...], ...]:
+    """Per axis, the coefficients (w^0 .. w^7, ``w = t / duration``) of the degree-7 path from
+    ``start`` at ``velocity`` (acceleration and jerk 0) to rest at ``end`` over ``duration`` [s]:
+    ``p = start (1 - s) + end s + T velocity h1``."""
+    T = duration
+    basis = tuple(zip(SEPTIC_COEFFS, HERMITE_VEL_COEFFS, strict=True))
+    return tuple(
+        tuple((p0 if k == 0 else 0.0) + (p1 - p0) * s + T * v0 * h1 for k, (s, h1) in enumerate(basis))
+        for p0, v0, p1 in zip(start, velocity, end, strict=True))
+
+
+def acceleration_transient(acceleration: Vec3, duration: float, u: float) -> Derivs:
+    """The displacement ``a0 tau^2 h2(u / tau)`` (``tau = duration``) that starts at acceleration
+    ``a0`` (position, velocity and jerk 0) and leaves at rest where it started, with all derivatives
+    up to the jerk 0 from ``u = tau`` on; |acceleration| <= |a0| throughout."""
+    if u >= duration or (acceleration[0] == 0.0 and acceleration[1] == 0.0 and acceleration[2] == 0.0):
+        return (ZERO, ZERO, ZERO, ZERO)
+    tau = duration
+    h, h1, h2, h3 = _poly_derivs(HERMITE_ACC_COEFFS, max(u, 0.0) / tau)
+    return (scale(tau * tau * h, acceleration), scale(tau * h1, acceleration), scale(h2, acceleration),
+            scale(h3 / tau, acceleration))
+
+
+def _poly_derivs(c: tuple[float, ...], w: float) -> tuple[float, float, float, float]:
+    """A degree-7 polynomial (coefficients of w^0 .. w^7) and its first three derivatives at ``w``
+    (Horner)."""
+    p = d1 = d2 = d3 = 0.0
+    for k in range(len(c) - 1, -1, -1):
+        d3 = d3 * w + d2
+        d2 = d2 * w + d1
+        d1 = d1 * w + p
+        p = p * w + c[k]
+    return (p, d1, 2.0 * d2, 6.0 * d3)
 
 
 @dataclass(frozen=True)
 class Launch:
     """A take-off that starts in motion: from ``start`` at ``velocity`` [m/s] and ``acceleration``
-    [m/s^2] (where the vehicle was, and how it moved, when it lifted off), the velocity falls to
-    rest over ``brake_time`` as ``v(t) = velocity (1 - s(w)) + acceleration brake_time g(w)``,
-    ``w = t / brake_time`` (:func:`launch_blend`: acceleration at the start the vehicle's, jerk 0;
-    acceleration and jerk 0 at the end; with zero acceleration the peak deceleration is
-    ``SEPTIC_PEAK_SPEED |velocity| / brake_time``), then ``climb``, a rest-to-rest segment from
-    there. C^3 after the start."""
+    [m/s^2] (where the vehicle was, and how it moved, when it lifted off; jerk 0) to rest at
+    ``end``. The climb is one degree-7 polynomial per axis over ``climb_time`` [s]
+    (:func:`launch_coefficients`): the climb the vehicle is already in carries on into the climb to
+    ``end``, not braked to rest first; the lift-off acceleration is carried away over
+    ``acc_time`` [s] by :func:`acceleration_transient`. C^3; from rest it is the rest-to-rest
+    :class:`Segment`."""
 
     start: Vec3
     velocity: Vec3
-    brake_time: float
-    climb: Segment
+    end: Vec3
+    climb_time: float
     acceleration: Vec3 = ZERO
+    acc_time: float = LAUNCH_ACC_TIME
+    coeffs: tuple[tuple[float, ...], ...] = field(default=(), compare=False, repr=False)
 
-    @property
-    def end(self) -> Vec3:
-        return self.climb.end
+    def __post_init__(self) -> None:
+        if not self.coeffs:
+            object.__setattr__(self, "coeffs", launch_coefficients(self.start, self.velocity, self.end,
+                                                                   self.climb_time))
 
     @property
     def duration(self) -> float:
-        return self.brake_time + self.climb.duration
+        return max(self.climb_time, self.acc_time) if norm(self.acceleration) > 0.0 else self.climb_time
 
     def derivatives(self, u: float) -> Derivs:
-        T = self.brake_time
+        T = self.climb_time
         if u >= T:
-            return self.climb.derivatives(u - T)
-        w = max(u, 0.0) / T
-        s, s1, s2, _ = septic(w)
-        big_g, g, g1, g2 = launch_blend(w)
-        v, a = self.velocity, self.acceleration
-        pos = axpy(T * T * big_g, a, axpy(T * (w - septic_integral(w)), v, self.start))
-        return (pos, axpy(T * g, a, scale(1.0 - s, v)), axpy(g1, a, scale(-s1 / T, v)),
-                axpy(g2 / T, a, scale(-s2 / (T * T), v)))
+            climb: Derivs = (self.end, ZERO, ZERO, ZERO)
+        else:
+            w = max(u, 0.0) / T
+            x, y, z = (_poly_derivs(c, w) for c in self.coeffs)
+            T2, T3 = T * T, T * T * T
+            climb = ((x[0], y[0], z[0]), (x[1] / T, y[1] / T, z[1] / T), (x[2] / T2, y[2] / T2, z[2] / T2),
+                     (x[3] / T3, y[3] / T3, z[3] / T3))
+        tr = acceleration_transient(self.acceleration, self.acc_time, u)
+        if tr[2] is ZERO:
+            return climb
+        return (add(climb[0], tr[0]), add(climb[1], tr[1]), add(climb[2], tr[2]), add(climb[3], tr[3]))
 
 
-def launch(start: Vec3, velocity: Vec3, end: Vec3, speed: float, brake_acc: float,
-           acceleration: Vec3 = ZERO) -> Launch:
-    """The :class:`Launch` from ``start`` at ``velocity`` (and ``acceleration``, its norm clipped to
-    ``brake_acc``) to rest at ``end``: braking at a peak deceleration of ``brake_acc`` [m/s^2]
-    (which may carry it past ``end``), then a segment at up to ``speed`` [m/s]."""
-    v = norm(velocity)
-    brake = SEPTIC_PEAK_SPEED * v / brake_acc if v > 0.0 else 0.0
-    acc = ZERO
-    if brake > 0.0:
-        size = norm(acceleration)
-        acc = acceleration if size <= brake_acc else scale(brake_acc / size, acceleration)
-    stop = axpy(0.1 * brake * brake, acc, axpy(brake / 2.0, velocity, start)) if brake > 0.0 else start
-    climb = Segment(stop, end, segment_duration(norm(sub(end, stop)), speed))
-    return Launch(start, velocity, brake, climb, acc)
+def climb_profile(start: Vec3, velocity: Vec3, end: Vec3,
+                  durations: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """For each candidate climb time [s] of a :class:`Launch`: its climb's peak speed [m/s], peak
+    acceleration [m/s^2], how far it goes beyond ``end`` along the climb [m] (negative: it stays
+    short of it) and its lowest velocity along the climb [m/s], sampled at 257 points."""
+    d = np.subtract(end, start)
+    dist = float(np.linalg.norm(d))
+    unit = d / dist if dist > 0.0 else np.zeros(3)
+    powers = _LAUNCH_SAMPLES[:, None] ** np.arange(8)
+    k = np.arange(8)
+    speeds, accs, overshoot, slowest = [], [], [], []
+    for T in durations:
+        c = np.array(launch_coefficients(start, velocity, end, float(T)))
+        pos = powers @ c.T
+        vel = powers[:, :7] @ (c[:, 1:] * k[1:]).T / T
+        acc = powers[:, :6] @ (c[:, 2:] * k[2:] * k[1:7]).T / (T * T)
+        speeds.append(float(np.linalg.norm(vel, axis=1).max()))
+        accs.append(float(np.linalg.norm(acc, axis=1).max()))
+        overshoot.append(float(((pos - np.asarray(start)) @ unit).max()) - dist)
+        slowest.append(float((vel @ unit).min()))
+    return np.array(speeds), np.array(accs), np.array(overshoot), np.array(slowest)
+
+
+def launch(start: Vec3, velocity: Vec3, end: Vec3, speed: float, max_start_acc: float,
+           acceleration: Vec3 = ZERO, max_acc: float = DEFAULT_MAX_ACC) -> Launch:
+    """The :class:`Launch` from ``start`` at ``velocity`` and ``acceleration`` (its norm clipped to
+    ``max_start_acc`` [m/s^2]) to rest at ``end``. Its climb time is the shortest (on a geometric
+    grid of 0.05-4 times the rest-to-rest climb's, refined by bisection) whose climb never turns
+    back (its velocity along the climb stays >= 0, or >= the lift-off's when that is negative),
+    goes at most :data:`LAUNCH_OVERSHOOT` beyond ``end``, and keeps its peak speed within
+    ``max(speed, |velocity|)`` [m/s] and its peak acceleration within ``max_acc`` [m/s^2]. When no
+    candidate keeps all four, the one of the lowest peak acceleration among those that keep the
+    first two (a fast lift-off close below the target: a degree-7 climb cannot both brake that
+    gently and never turn back), else of all. From rest: the rest-to-rest :class:`Segment`'s
+    duration."""
+    size = norm(acceleration)
+    acc = acceleration if size <= max_start_acc else scale(max_start_acc / size, acceleration)
+    dist = norm(sub(end, start))
+    rest = segment_duration(dist, speed, max_acc)
+    if norm(velocity) == 0.0:
+        return Launch(start, velocity, end, max(rest, 1e-3), acc)
+    along = dot(velocity, sub(end, start)) / dist if dist > 0.0 else 0.0
+    speed_cap = max(speed, norm(velocity)) * (1.0 + 1e-9)
+    acc_cap = max_acc * (1.0 + 1e-9)
+    grid = max(rest, 1.0) * _LAUNCH_SCAN
+
+    def checks(durations: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        peak_v, peak_a, over, slowest = climb_profile(start, velocity, end, durations)
+        onward = (slowest >= min(0.0, along) - 1e-9) & (over <= LAUNCH_OVERSHOOT)
+        return onward & (peak_v <= speed_cap) & (peak_a <= acc_cap), onward, peak_a
+
+    ok, onward, peak_a = checks(grid)
+    if not ok.any():
+        pool = np.where(onward, peak_a, np.inf) if onward.any() else peak_a
+        return Launch(start, velocity, end, float(grid[int(np.argmin(pool))]), acc)
+    first = int(np.argmax(ok))
+    hi = float(grid[first])
+    if first > 0:
+        lo = float(grid[first - 1])
+        for _ in range(30):
+            mid = 0.5 * (lo + hi)
+            if checks(np.array([mid]))[0][0]:
+                hi = mid
+            else:
+                lo = mid
+    return Launch(start, velocity, end, hi, acc)
 
 
 @dataclass(frozen=True)

@@ -14,17 +14,21 @@ from aeromanip.controller.references import Derivs
 from aeromanip.controller.vec3 import norm, scale, sub
 from aeromanip.mission.trajectory import (
     DEFAULT_MAX_ACC,
+    HERMITE_ACC_COEFFS,
+    HERMITE_VEL_COEFFS,
+    LAUNCH_OVERSHOOT,
+    SEPTIC_COEFFS,
     SEPTIC_PEAK_ACC,
     SEPTIC_PEAK_SPEED,
     WARP_BANDWIDTH,
     DirectionBlend,
     Segment,
     TimeWarp,
+    acceleration_transient,
+    climb_profile,
     launch,
-    launch_blend,
     segment_duration,
     septic,
-    septic_integral,
     warp_derivs,
 )
 from hypothesis import given, settings
@@ -288,35 +292,53 @@ def test_warp_derivs_at_full_speed_is_the_path() -> None:
     assert warp_derivs(p, (2.0, 1.0, 0.0, 0.0)) == p
 
 
-def test_septic_integral_matches_quadrature() -> None:
-    for u in (0.0, 0.13, 0.5, 0.77, 1.0):
-        n = 2000
-        quad = sum(septic(u * (k + 0.5) / n)[0] for k in range(n)) * u / n
-        assert septic_integral(u) == pytest.approx(quad, abs=1e-7)
-    assert septic_integral(1.0) == pytest.approx(0.5) and septic_integral(2.0) == pytest.approx(0.5)
+def _poly(coeffs: Sequence[float]) -> np.polynomial.Polynomial:
+    return np.polynomial.Polynomial(coeffs)
+
+
+def test_the_launch_basis_is_the_degree_7_hermite_basis() -> None:
+    """s: 0 -> 1 at rest at both ends; h1 carries a unit start velocity, h2 a unit start
+    acceleration; every other value and derivative up to the third vanishes at 0 and 1."""
+    want = {  # polynomial: (values at 0 of p, p', p'', p'''), (the same at 1)
+        SEPTIC_COEFFS: ((0, 0, 0, 0), (1, 0, 0, 0)),
+        HERMITE_VEL_COEFFS: ((0, 1, 0, 0), (0, 0, 0, 0)),
+        HERMITE_ACC_COEFFS: ((0, 0, 1, 0), (0, 0, 0, 0)),
+    }
+    for coeffs, (at0, at1) in want.items():
+        p = _poly(coeffs)
+        for k in range(4):
+            assert p.deriv(k)(0.0) == pytest.approx(at0[k], abs=1e-12) if k else p(0.0) == at0[0]
+            assert p.deriv(k)(1.0) == pytest.approx(at1[k], abs=1e-12)
+    for u in (0.0, 0.2, 0.5, 0.9, 1.0):  # the septic's coefficients are septic()'s
+        assert _poly(SEPTIC_COEFFS)(u) == pytest.approx(septic(u)[0], abs=1e-12)
+
+
+def _launch_samples(path: object, n: int = 2001) -> list[Derivs]:
+    return [path.derivatives(path.duration * k / (n - 1)) for k in range(n)]  # type: ignore[attr-defined]
 
 
 @settings(max_examples=40, deadline=None)
-@given(vz=st.floats(0.0, 2.0), vx=st.floats(-0.3, 0.3), z0=st.floats(0.0, 0.5))
-def test_launch_starts_at_the_lift_off_state_and_ends_at_rest_at_the_target(vz: float, vx: float, z0: float) -> None:
-    start, vel, end = (0.1, -0.2, z0), (vx, 0.0, vz), (0.0, 0.0, 1.0)
-    path = launch(start, vel, end, 0.15, 3.0)
+@given(vz=st.floats(0.0, 2.0), vx=st.floats(-0.3, 0.3), z0=st.floats(0.0, 0.5),
+       az=st.floats(-6.0, 3.0), ax=st.floats(-0.5, 0.5))
+def test_launch_starts_at_the_lift_off_state_and_ends_at_rest_at_the_target(
+        vz: float, vx: float, z0: float, az: float, ax: float) -> None:
+    """Position, velocity and acceleration (clipped to the given bound) are the vehicle's at the
+    start, jerk 0; all four vanish at the end, at the target."""
+    start, vel, acc, end = (0.1, -0.2, z0), (vx, 0.0, vz), (ax, 0.0, az), (0.0, 0.0, 1.0)
+    path = launch(start, vel, end, 0.15, 3.0, acc)
     p, v, a, j = path.derivatives(0.0)
+    want_acc = acc if norm(acc) <= 3.0 else scale(3.0 / norm(acc), acc)
     assert norm(sub(p, start)) < 1e-12 and norm(sub(v, vel)) < 1e-12
-    assert norm(a) < 1e-12 and norm(j) < 1e-12
-    p, v, a, j = path.derivatives(path.duration)
-    assert norm(sub(p, end)) < 1e-9 and norm(v) < 1e-9 and norm(a) < 1e-9 and norm(j) < 1e-9
-    # the brake's peak deceleration is the one asked for
-    peak = max(norm(path.derivatives(path.brake_time * k / 400)[2]) for k in range(401))
-    speed = norm(vel)
-    assert peak <= 3.0 * (1.0 + 1e-3)
-    if speed > 0.05:
-        assert peak == pytest.approx(3.0, rel=0.01)
-        assert path.brake_time == pytest.approx(SEPTIC_PEAK_SPEED * speed / 3.0)
+    assert norm(sub(a, want_acc)) < 1e-12 and norm(j) < 1e-12
+    for u in (path.duration, path.duration + 1.0):
+        p, v, a, j = path.derivatives(u)
+        assert norm(sub(p, end)) < 1e-9 and norm(v) < 1e-9 and norm(a) < 1e-9 and norm(j) < 1e-9
 
 
 def test_launch_is_c3_and_its_derivatives_match_finite_differences() -> None:
-    path = launch((0.0, 0.0, 0.15), (0.05, -0.02, 1.4), (0.0, 0.0, 1.0), 0.15, 3.0)
+    """Inside, across the end of the acceleration transient and at the end of the climb."""
+    path = launch((0.0, 0.0, 0.15), (0.05, -0.02, 0.4), (0.0, 0.0, 1.0), 0.15, 3.0, (0.3, 0.0, -1.2))
+    assert path.acc_time < path.climb_time
     h = 1e-5
     for u in [0.01 * k * path.duration for k in range(1, 100)]:
         d0, d1 = path.derivatives(u - h), path.derivatives(u + h)
@@ -324,57 +346,74 @@ def test_launch_is_c3_and_its_derivatives_match_finite_differences() -> None:
         for order in range(3):
             fd = tuple((b - a) / (2 * h) for a, b in zip(d0[order], d1[order], strict=True))
             assert norm(sub(fd, mid[order + 1])) < 1e-4 * max(1.0, norm(mid[order + 1])), (u, order)
-    # continuity at the end of the brake, all derivatives up to the jerk
-    T = path.brake_time
-    before, after = path.derivatives(T - 1e-9), path.derivatives(T + 1e-9)
-    for order in range(4):
-        assert norm(sub(before[order], after[order])) < 1e-6
+    for knot in (path.acc_time, path.climb_time):
+        before, after = path.derivatives(knot - 1e-9), path.derivatives(knot + 1e-9)
+        for order in range(4):
+            assert norm(sub(before[order], after[order])) < 1e-6, (knot, order)
 
 
-def test_the_launch_blend_and_its_integral_match_their_derivatives() -> None:
-    """g(0) = 0, g'(0) = 1, g''(0) = 0; g, g', g'' vanish at 1; G' = g, g' and g'' by differences."""
-    assert launch_blend(0.0) == (0.0, 0.0, 1.0, 0.0)
-    assert launch_blend(1.0) == pytest.approx((0.1, 0.0, 0.0, 0.0), abs=1e-12)
-    h = 1e-6
-    for w in (0.1, 0.37, 0.5, 0.81):
-        lo, mid, hi = launch_blend(w - h), launch_blend(w), launch_blend(w + h)
-        for k in range(3):
-            assert (hi[k] - lo[k]) / (2 * h) == pytest.approx(mid[k + 1], abs=1e-6)
+@settings(max_examples=25, deadline=None)
+@given(vz=st.floats(0.05, 0.4), vx=st.floats(-0.05, 0.05), height=st.floats(0.5, 2.0),
+       speed=st.floats(0.1, 0.5))
+def test_a_climbing_lift_off_climbs_on_to_the_target_without_stopping(
+        vz: float, vx: float, height: float, speed: float) -> None:
+    """Lifted off climbing towards the target: the climb's height rises monotonically to the target
+    (never braked to rest on the way, never below the start, at most LAUNCH_OVERSHOOT past it);
+    its speed stays within max(speed, |v0|) and its acceleration within DEFAULT_MAX_ACC: the
+    vertical acceleration never dips below -DEFAULT_MAX_ACC (the old launch braked at 3 m/s^2)."""
+    start, vel, end = (0.0, 0.0, 0.6), (vx, 0.0, vz), (0.0, 0.0, 0.6 + height)
+    path = launch(start, vel, end, speed, 3.0)
+    samples = _launch_samples(path)
+    vzs = [d[1][2] for d in samples[1:-1]]
+    assert min(vzs) > 0.0
+    zs = [d[0][2] for d in samples]
+    assert min(zs) >= start[2] - 1e-12 and max(zs) <= end[2] + LAUNCH_OVERSHOOT + 1e-9
+    cap = max(speed, norm(vel))
+    assert max(norm(d[1]) for d in samples) <= cap * (1.0 + 1e-3)
+    assert max(norm(d[2]) for d in samples) <= DEFAULT_MAX_ACC * (1.0 + 1e-3)
+    # the shortest such climb: 5 % shorter breaks a limit (the bisection's bracket)
+    peak_v, peak_a, over, slowest = climb_profile(start, vel, end, np.array([0.95 * path.climb_time]))
+    assert peak_v[0] > cap or peak_a[0] > DEFAULT_MAX_ACC or over[0] > LAUNCH_OVERSHOOT or slowest[0] < 0.0
+
+
+def test_a_fast_lift_off_close_below_the_target_still_never_turns_back() -> None:
+    """0.6 m/s with 0.3 m to go: no degree-7 climb brakes within DEFAULT_MAX_ACC without turning
+    back, so the launch keeps climbing onward (no reversal, no overshoot) at the lowest peak
+    acceleration it can, within twice what braking at constant deceleration takes (v^2 / 2h =
+    0.6 m/s^2) and far below the 3 m/s^2 the launch used to brake at."""
+    start, vel, end = (0.0, 0.0, 0.6), (0.0, 0.0, 0.6), (0.0, 0.0, 0.9)
+    path = launch(start, vel, end, 0.15, 3.0)
+    samples = _launch_samples(path)
+    assert min(d[1][2] for d in samples) >= -1e-9
+    assert max(d[0][2] for d in samples) <= end[2] + LAUNCH_OVERSHOOT
+    peak = max(norm(d[2]) for d in samples)
+    assert DEFAULT_MAX_ACC < peak < 2.0 * 0.6
 
 
 @settings(max_examples=40, deadline=None)
-@given(vz=st.floats(0.3, 2.0), az=st.floats(-3.0, 1.0), ax=st.floats(-0.5, 0.5))
-def test_launch_starts_at_the_lift_off_acceleration_and_stays_c3(vz: float, az: float, ax: float) -> None:
-    """Started at the lift-off acceleration: the reference's acceleration at the start is the
-    vehicle's (the ground phase has cut its thrust; no jump to zero), jerk 0; it still ends at rest
-    at the target, continuous to the jerk where the brake hands over to the climb."""
-    start, vel, acc, end = (0.0, 0.0, 0.6), (0.0, 0.0, vz), (ax, 0.0, az), (0.0, 0.0, 1.0)
-    path = launch(start, vel, end, 0.15, 3.0, acc)
-    p, v, a, j = path.derivatives(0.0)
-    assert norm(sub(p, start)) < 1e-12 and norm(sub(v, vel)) < 1e-12
-    want = acc if norm(acc) <= 3.0 else scale(3.0 / norm(acc), acc)  # clipped to the brake
-    assert norm(sub(a, want)) < 1e-12 and norm(j) < 1e-12
-    p, v, a, j = path.derivatives(path.duration)
-    assert norm(sub(p, end)) < 1e-9 and norm(v) < 1e-9 and norm(a) < 1e-9 and norm(j) < 1e-9
-    T = path.brake_time
-    before, after = path.derivatives(T - 1e-9), path.derivatives(T + 1e-9)
-    for order in range(4):  # a short brake's snap moves the jerk ~1e-6 over the 2e-9 s
-        assert norm(sub(before[order], after[order])) < 1e-5
-    h = 1e-6
-    for u in (0.1 * T, 0.5 * T, 0.9 * T):
-        d0, d1, mid = path.derivatives(u - h), path.derivatives(u + h), path.derivatives(u)
-        for order in range(3):
-            fd = tuple((b - c) / (2 * h) for c, b in zip(d0[order], d1[order], strict=True))
-            assert norm(sub(fd, mid[order + 1])) < 1e-4 * max(1.0, norm(mid[order + 1]))
+@given(ax=st.floats(-3.0, 3.0), ay=st.floats(-3.0, 3.0), az=st.floats(-3.0, 3.0), tau=st.floats(0.1, 2.0))
+def test_the_acceleration_transient_starts_at_the_acceleration_and_leaves_at_rest_where_it_began(
+        ax: float, ay: float, az: float, tau: float) -> None:
+    acc = (ax, ay, az)
+    p, v, a, j = acceleration_transient(acc, tau, 0.0)
+    assert norm(p) == 0.0 and norm(v) == 0.0 and norm(sub(a, acc)) < 1e-12 and norm(j) == 0.0
+    for u in (tau * (1 - 1e-9), tau, 2 * tau):
+        assert all(norm(d) < 1e-6 * max(1.0, norm(acc)) for d in acceleration_transient(acc, tau, u))
+    peak = max(norm(acceleration_transient(acc, tau, tau * k / 400)[2]) for k in range(401))
+    assert peak <= norm(acc) * (1.0 + 1e-12)
 
 
-def test_a_lift_off_acceleration_beyond_the_brake_is_clipped_to_it() -> None:
+def test_a_lift_off_acceleration_beyond_the_bound_is_clipped_to_it() -> None:
     path = launch((0.0, 0.0, 0.6), (0.0, 0.0, 1.2), (0.0, 0.0, 1.0), 0.15, 3.0, (0.0, 0.0, -12.0))
     assert path.derivatives(0.0)[2] == pytest.approx((0.0, 0.0, -3.0))
 
 
 def test_launch_from_rest_is_the_rest_to_rest_segment() -> None:
-    path = launch((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0), 0.15, 3.0)
-    assert path.brake_time == 0.0
-    assert path.derivatives(0.5 * path.duration)[0][2] == pytest.approx(0.5)
-    assert math.isclose(path.duration, path.climb.duration)
+    start, end = (0.1, 0.0, 0.0), (0.0, 0.2, 1.0)
+    path = launch(start, (0.0, 0.0, 0.0), end, 0.15, 3.0)
+    seg = Segment(start, end, segment_duration(norm(sub(end, start)), 0.15))
+    assert math.isclose(path.duration, seg.duration)
+    for k in range(21):
+        u = seg.duration * k / 20
+        for got, want in zip(path.derivatives(u), seg.derivatives(u), strict=True):
+            assert norm(sub(got, want)) < 1e-9
