@@ -90,8 +90,8 @@ LAUNCH_OVERSHOOT = 0.01
 LAUNCH_ACC_TIME = 0.5
 # Candidate launch durations scanned, as multiples of the rest-to-rest climb's (geometric grid),
 # and the points of [0, 1] each candidate's peaks are sampled at.
-_LAUNCH_SCAN = np.geomspace(0.05, 4.0, 64)
-_LAUNCH_SAMPLES = np.linspace(0.0, 1.0, 257)
+_LAUNCH_SCAN = np.geomspace(0.05, 4.0, 48)
+_LAUNCH_SAMPLES = np.linspace(0.0, 1.0, 129)
 
 
 def launch_coefficients(start: Vec3, velocity: Vec3, end: Vec3, duration: float) -> tuple[tuple[float, ...], ...]:
@@ -172,34 +172,41 @@ class Launch:
         return (add(climb[0], tr[0]), add(climb[1], tr[1]), add(climb[2], tr[2]), add(climb[3], tr[3]))
 
 
+def _basis_at_samples(coeffs: tuple[float, ...]) -> np.ndarray:
+    """A basis polynomial and its first two derivatives at :data:`_LAUNCH_SAMPLES`, shape (3, 129)."""
+    poly = np.polynomial.Polynomial(coeffs)
+    return np.stack([poly(_LAUNCH_SAMPLES), poly.deriv(1)(_LAUNCH_SAMPLES), poly.deriv(2)(_LAUNCH_SAMPLES)])
+
+
+_SEPTIC_AT_SAMPLES = _basis_at_samples(SEPTIC_COEFFS)
+_HERMITE_VEL_AT_SAMPLES = _basis_at_samples(HERMITE_VEL_COEFFS)
+
+
 def climb_profile(start: Vec3, velocity: Vec3, end: Vec3,
                   durations: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """For each candidate climb time [s] of a :class:`Launch`: its climb's peak speed [m/s], peak
+    """For each candidate climb time T [s] of a :class:`Launch`: its climb's peak speed [m/s], peak
     acceleration [m/s^2], how far it goes beyond ``end`` along the climb [m] (negative: it stays
-    short of it) and its lowest velocity along the climb [m/s], sampled at 257 points."""
+    short of it) and its lowest velocity along the climb [m/s], sampled at 129 points (all
+    candidates at once: the climb is ``start + d s(w) + T v0 h1(w)``, linear in T at fixed w)."""
     d = np.subtract(end, start)
+    v0 = np.asarray(velocity, dtype=float)
     dist = float(np.linalg.norm(d))
     unit = d / dist if dist > 0.0 else np.zeros(3)
-    powers = _LAUNCH_SAMPLES[:, None] ** np.arange(8)
-    k = np.arange(8)
-    speeds, accs, overshoot, slowest = [], [], [], []
-    for T in durations:
-        c = np.array(launch_coefficients(start, velocity, end, float(T)))
-        pos = powers @ c.T
-        vel = powers[:, :7] @ (c[:, 1:] * k[1:]).T / T
-        acc = powers[:, :6] @ (c[:, 2:] * k[2:] * k[1:7]).T / (T * T)
-        speeds.append(float(np.linalg.norm(vel, axis=1).max()))
-        accs.append(float(np.linalg.norm(acc, axis=1).max()))
-        overshoot.append(float(((pos - np.asarray(start)) @ unit).max()) - dist)
-        slowest.append(float((vel @ unit).min()))
-    return np.array(speeds), np.array(accs), np.array(overshoot), np.array(slowest)
+    T = np.asarray(durations, dtype=float)[:, None, None]
+    s, s1, s2 = (x[None, :, None] for x in _SEPTIC_AT_SAMPLES)
+    h, h1, h2 = (x[None, :, None] for x in _HERMITE_VEL_AT_SAMPLES)
+    rise = d * s + T * v0 * h  # position - start, (n, 129, 3)
+    vel = d * s1 / T + v0 * h1
+    acc = d * s2 / (T * T) + v0 * h2 / T
+    return (np.linalg.norm(vel, axis=2).max(axis=1), np.linalg.norm(acc, axis=2).max(axis=1),
+            (rise @ unit).max(axis=1) - dist, (vel @ unit).min(axis=1))
 
 
 def launch(start: Vec3, velocity: Vec3, end: Vec3, speed: float, max_start_acc: float,
            acceleration: Vec3 = ZERO, max_acc: float = DEFAULT_MAX_ACC) -> Launch:
     """The :class:`Launch` from ``start`` at ``velocity`` and ``acceleration`` (its norm clipped to
     ``max_start_acc`` [m/s^2]) to rest at ``end``. Its climb time is the shortest (on a geometric
-    grid of 0.05-4 times the rest-to-rest climb's, refined by bisection) whose climb never turns
+    grid of 0.05-4 times the rest-to-rest climb's, refined on a grid 64 times finer) whose climb never turns
     back (its velocity along the climb stays >= 0, or >= the lift-off's when that is negative),
     goes at most :data:`LAUNCH_OVERSHOOT` beyond ``end``, and keeps its peak speed within
     ``max(speed, |velocity|)`` [m/s] and its peak acceleration within ``max_acc`` [m/s^2]. When no
@@ -229,14 +236,9 @@ def launch(start: Vec3, velocity: Vec3, end: Vec3, speed: float, max_start_acc: 
         return Launch(start, velocity, end, float(grid[int(np.argmin(pool))]), acc)
     first = int(np.argmax(ok))
     hi = float(grid[first])
-    if first > 0:
-        lo = float(grid[first - 1])
-        for _ in range(30):
-            mid = 0.5 * (lo + hi)
-            if checks(np.array([mid]))[0][0]:
-                hi = mid
-            else:
-                lo = mid
+    if first > 0:  # refine between the last candidate that breaks a limit and the first that keeps all
+        fine = np.linspace(float(grid[first - 1]), hi, 65)[1:]
+        hi = float(fine[int(np.argmax(checks(fine)[0]))])
     return Launch(start, velocity, end, hi, acc)
 
 

@@ -371,7 +371,7 @@ def test_a_climbing_lift_off_climbs_on_to_the_target_without_stopping(
     cap = max(speed, norm(vel))
     assert max(norm(d[1]) for d in samples) <= cap * (1.0 + 1e-3)
     assert max(norm(d[2]) for d in samples) <= DEFAULT_MAX_ACC * (1.0 + 1e-3)
-    # the shortest such climb: 5 % shorter breaks a limit (the bisection's bracket)
+    # the shortest such climb: 5 % shorter breaks a limit (the refined grid is finer than that)
     peak_v, peak_a, over, slowest = climb_profile(start, vel, end, np.array([0.95 * path.climb_time]))
     assert peak_v[0] > cap or peak_a[0] > DEFAULT_MAX_ACC or over[0] > LAUNCH_OVERSHOOT or slowest[0] < 0.0
 
