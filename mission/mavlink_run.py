@@ -94,7 +94,9 @@ class MavlinkRun:
     (``vehicles.mavlink.link.parse_url``); rate_hz: control rate [Hz]; autopilot: the expected
     autopilot (None: from the heartbeat); signing_key: 32-byte MAVLink 2 key (pymavlink only);
     arm: arm and fly (without it only the pre-flight checks run); configure: set the parameters
-    the pre-flight checks ask for; inject_fault: a fault to inject in flight (pymavlink only).
+    the pre-flight checks ask for; calibrate_level: calibrate the autopilot's level horizon before
+    the pre-flight checks (the vehicle standing level; ``MavlinkBackend.calibrate_level``);
+    inject_fault: a fault to inject in flight (pymavlink only).
     Invalid values raise ValueError (LinkError for the URL).
     """
 
@@ -106,6 +108,7 @@ class MavlinkRun:
     arm: bool = False
     configure: bool = False
     inject_fault: InjectedFault | None = None
+    calibrate_level: bool = False
 
     def __post_init__(self) -> None:
         if self.backend not in ("mavlink", "mavsdk"):
@@ -250,6 +253,8 @@ def fly_mission(mission: Mission, run: MavlinkRun, events: EventSink,
         if run.configure:
             for line in backend.configure(limits):
                 notice(f"configured: {line}")
+        if run.calibrate_level:
+            notice(backend.calibrate_level())
         report = backend.preflight(limits, PREFLIGHT_WAIT_S)
         for w in report.warnings:
             notice(f"pre-flight warning: {w.message}", "warning")
@@ -332,7 +337,8 @@ def fly_mission(mission: Mission, run: MavlinkRun, events: EventSink,
         summary["seed"] = None
         figures = vehicle.loop_figures()
         fired = None if monitor.tripped is None else failsafe_event(monitor.tripped).data()
-        summary["link"] = {**figures, "reanchors": vehicle.reanchors, "failsafe": fired,
+        summary["link"] = {**figures, "reanchors": vehicle.reanchors,
+                           "clock_waits_cut": vehicle.clock_waits_cut, "failsafe": fired,
                            "torque_dropped": backend.torque_ignored}  # fmt: skip
         if figures:
             notice(f"control loop {figures['loop_rate_hz']:.1f} Hz over {run.backend}, tick interval median "

@@ -20,6 +20,7 @@ import dataclasses
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 import threading
@@ -287,6 +288,11 @@ def test_shipped_pick_and_place_through_aeromanip_run(firmware: tuple[str, Path]
     autopilot, build = firmware
     run, summary, report = bridge_and_run(autopilot, build, tmp_path, IDENTIFIED_CONTROL.get(autopilot))
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-2000:]
+    # the bridge's command calibrates the firmware's level horizon on its level stand first: the
+    # estimate then reads level (PX4 read 1.9 deg of tilt before, from its accelerometer's turn-on bias)
+    level = re.search(r"level horizon calibrated .*: the estimate's tilt ([0-9.]+) deg before, ([0-9.]+) deg after",
+                      run.stdout)
+    assert level is not None and float(level.group(2)) <= 0.3, run.stdout[:3000]
     target = load_mission(example_path("pick-and-place")).world.targets[0].position
     placed = report["objects"]["box"]
     assert summary["outcome"] == "success"

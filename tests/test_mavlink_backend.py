@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 from aeromanip.controller.types import Command, VehicleState
 from aeromanip.vehicles.mavlink.backend import MavlinkConfig, SafeAction, VehicleError
+from aeromanip.vehicles.mavlink.commands import CommandTracker
 from aeromanip.vehicles.mavlink.link import LinkError, MavlinkLink, link_load, mavlink, parse_signing_key, parse_url
 from aeromanip.vehicles.mavlink.mavsdk_backend import MavsdkVehicle
 from aeromanip.vehicles.mavlink.mission_vehicle import MissionVehicle
@@ -123,6 +124,37 @@ def test_connect_reads_autopilot_calibration_and_params(sim, connect, autopilot:
         assert v.set_param("COM_OBL_RC_ACT", 5) == 5
         assert srv.params["COM_OBL_RC_ACT"] == 5
     assert v.read_params(["NO_SUCH_PARAM"], timeout=0.2) == {}
+
+
+@pytest.mark.parametrize("autopilot", AUTOPILOTS)
+def test_the_level_calibration_runs_the_autopilots_protocol_and_is_refused_armed(sim, connect, autopilot: str) -> None:
+    """ArduPilot answers when done, PX4 at once and then with commander's texts; the offsets are
+    read back (the sim vehicle stands level: they stay 0); armed, it is refused with the reason."""
+    srv, port = sim(autopilot)
+    v = connect(port)
+    assert wait_for(lambda: v.health().state_age_s is not None, 2.0)
+    roll_name, pitch_name, unit = v.profile.level_params
+    account = v.calibrate_level()
+    assert f"{roll_name} = 0 {unit}" in account and f"{pitch_name} = 0 {unit}" in account, account
+    assert "not within" not in account
+    if autopilot == "px4":
+        assert wait_for(lambda: "[cal] calibration done: level" in v.statustexts_since(0.0), 1.0)
+    v.enter_control_mode(Command(0.0, (0.0, 0.0, 0.0)))
+    v.arm()
+    with pytest.raises(VehicleError, match="armed"):
+        v.calibrate_level()
+
+
+def test_a_command_s_own_ack_timeout_paces_its_retransmission() -> None:
+    """A calibration is answered only once done: its own ACK wait, not the tracker's 0.75 s."""
+    tracker = CommandTracker(0.75, attempts=2)
+    handle, _ = tracker.start(241, (0, 0, 0, 0, 2), 100.0, ack_timeout_s=15.0)
+    assert tracker.due(100.8) == [] and tracker.due(114.9) == []
+    again = tracker.due(115.0)
+    assert len(again) == 1 and again[0].confirmation == 1 and again[0].params[4] == 2.0
+    assert tracker.on_ack(241, 0, None, 120.0) and handle.state.accepted
+    with pytest.raises(ValueError, match="positive ACK timeout"):
+        tracker.start(241, (), 0.0, ack_timeout_s=0.0)
 
 
 def test_no_vehicle_is_a_one_line_error(connect) -> None:

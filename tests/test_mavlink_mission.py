@@ -186,11 +186,14 @@ def test_the_mission_completes_over_mavlink(procs, tmp_path: Path, autopilot: st
     m = load_mission(mission)
     sv, port = sim_vehicle(procs, autopilot, mission)
     log = tmp_path / f"{backend}.mcap"
-    run = procs(["run", str(mission), *connect_args(backend, port), "--arm", "--log", str(log)])
+    run = procs(["run", str(mission), *connect_args(backend, port), "--arm", "--calibrate-level", "--log", str(log)])
     code = run.wait(150.0)
     out = "\n".join(run.out)
     assert code == 0, out + "\n".join(run.err)
     assert "outcome: success" in out and "FAILSAFE" not in out
+    # the level calibration ran before arming, through each autopilot's protocol, and read its offsets back
+    names = ("AHRS_TRIM_X", "AHRS_TRIM_Y") if autopilot == "ardupilot" else ("SENS_BOARD_X_OFF", "SENS_BOARD_Y_OFF")
+    assert any(line.count("level horizon calibrated") and all(n in line for n in names) for line in run.out), out
     # every object released within 5 cm of its target, where the sim vehicle put it
     released = [d for _, kind, d in sv.events() if kind == "release" and d.startswith("released ")]
     assert len(released) == len(m.tasks)

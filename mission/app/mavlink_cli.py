@@ -148,6 +148,9 @@ def add_mavlink_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--signing-key", metavar="KEY", help="MAVLink 2 signing key (pymavlink backend only)")
     g.add_argument("--arm", action="store_true", help="arm the vehicle (never done without this flag)")
     g.add_argument("--configure", action="store_true", help="set the autopilot parameters the checks ask for")
+    g.add_argument("--calibrate-level", action="store_true",
+                   help="with the vehicle standing level: calibrate the autopilot's level horizon before arming "
+                   "(ArduPilot AHRS_TRIM_X/Y, PX4 SENS_BOARD_X/Y_OFF)")
     g.add_argument("--inject-fault", metavar="KIND@PHASE",
                    help="failsafe dry run: inject a fault at the start of a phase; gcs-heartbeat-loss stops our "
                    "ground-station heartbeats while the setpoints go on (pymavlink only), e.g. "
@@ -166,7 +169,7 @@ def mavlink_run_from_args(args: argparse.Namespace) -> MavlinkRun:
         fault = InjectedFault.parse(args.inject_fault) if args.inject_fault is not None else None
         return MavlinkRun(backend=args.backend, url=args.connect, rate_hz=float(args.rate), autopilot=args.autopilot,
                           signing_key=key, arm=bool(args.arm), configure=bool(args.configure),
-                          inject_fault=fault)  # fmt: skip
+                          inject_fault=fault, calibrate_level=bool(args.calibrate_level))  # fmt: skip
     except (LinkError, ValueError) as exc:
         raise UserError(str(exc)) from None
 

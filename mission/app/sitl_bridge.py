@@ -225,8 +225,10 @@ def _firmware_params(cfg: BridgeConfig, facts: PhysicsFacts) -> dict[str, Param]
 def _runner_command(mission_text: str, cfg: BridgeConfig, instance: int) -> str:
     url = f"tcp:127.0.0.1:{5760 + 10 * instance}" if cfg.autopilot == "ardupilot" else \
         f"udpin:127.0.0.1:{14540 + instance}"
+    # the bridge's stand is level, so the firmware's level horizon can be calibrated on it (PX4 reads its
+    # simulated accelerometer's turn-on bias as a standing tilt of up to ~2 deg)
     return (f"aeromanip run {mission_text} --backend mavlink --connect {url} --autopilot {cfg.autopilot} "
-            "--arm --configure")
+            "--arm --configure --calibrate-level")
 
 
 def _manual_firmware_command(cfg: BridgeConfig, params: dict[str, Param], instance: int, workdir: Path) -> str:

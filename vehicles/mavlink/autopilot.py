@@ -176,7 +176,10 @@ class AutopilotProfile:
     nothing but the COMMAND_ACK); checked_versions: the firmware this profile was checked against;
     spool_up_s: from arming until the motors follow the thrust setpoint, which the take-off's
     ground phase waits out before it ramps (ArduCopter: its 2 s arming delay, then MOT_SPOOL_TIME
-    0.5 s; PX4: COM_SPOOLUP_TIME 1 s).
+    0.5 s; PX4: COM_SPOOLUP_TIME 1 s). level_params: where the level-horizon calibration
+    (MAV_CMD_PREFLIGHT_CALIBRATION, param5 = 2) puts its roll and pitch offsets, and their unit;
+    level_texts: the STATUSTEXT prefixes with which the autopilot reports that calibration done /
+    failed (None: its COMMAND_ACK comes at the end and is the outcome).
     """
 
     name: AutopilotName
@@ -193,6 +196,8 @@ class AutopilotProfile:
     spool_up_s: float = 0.0
     gripper_texts: tuple[str, str] | None = None
     checked_versions: str = ""
+    level_params: tuple[str, str, str] = ("", "", "")
+    level_texts: tuple[str, str] | None = None
 
     def param(self, name: str) -> ParamSpec:
         for spec in self.params:
@@ -240,6 +245,8 @@ ARDUPILOT = AutopilotProfile(
     ),
     gripper_texts=("Gripper load grabbed", "Gripper load released"),
     checked_versions="ArduCopter 4.7.0-dev (master b449d4b69f87, 2026-02-08), SITL",
+    # the accelerometer trim: the gyros calibrated, then 0.5 s of samples, answered when done
+    level_params=("AHRS_TRIM_X", "AHRS_TRIM_Y", "rad"),
 )
 
 PX4 = AutopilotProfile(
@@ -264,6 +271,10 @@ PX4 = AutopilotProfile(
     ),
     checked_versions="PX4 main 02e73e3b6f48 (2026-03-02, ~v1.17 alpha), SITL with SIH; MPC_USE_HTE, which older "
                      "releases have, was removed upstream in 2025 (the hover-thrust estimator is then always used)",
+    # commander's level calibration (a worker thread: ACCEPTED at once, the outcome in its texts):
+    # 0.5 s of the attitude estimate, repeated while it moves, into the board's rotation offsets
+    level_params=("SENS_BOARD_X_OFF", "SENS_BOARD_Y_OFF", "deg"),
+    level_texts=("[cal] calibration done: level", "[cal] calibration failed: level"),
 )
 
 PROFILES: dict[AutopilotName, AutopilotProfile] = {"ardupilot": ARDUPILOT, "px4": PX4}

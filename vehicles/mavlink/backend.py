@@ -79,6 +79,13 @@ STATUSTEXT "Gripper load grabbed" / "released" (0.5-0.6 s after the command in S
 FIRST_STATE_WAIT_S = 1.0
 """How long connecting waits for the first position and attitude (the pre-flight checks wait longer)."""
 COMMAND_POLL_S = 0.05
+# The level-horizon calibration: its ACK wait per attempt (ArduPilot answers once it is done: a gyro
+# calibration and 0.5 s of samples), how long PX4's worker may take to report its outcome, and how
+# long the estimate then has to come back within LEVEL_TILT_OK_DEG of level [s].
+LEVEL_ACK_TIMEOUT_S = 15.0
+LEVEL_RESULT_TIMEOUT_S = 60.0
+LEVEL_SETTLE_TIMEOUT_S = 30.0
+LEVEL_TILT_OK_DEG = 0.3
 """Longest pause of a blocking command between two looks at its retransmission timer."""
 MODE_CONFIRM_S = 2.5
 """Longest wait for the vehicle to report a mode it accepted (HEARTBEAT: 1 Hz on PX4 and ArduPilot)."""
@@ -670,11 +677,13 @@ class MavlinkBackend(abc.ABC):
         self.failsafe(self.config.safe_action)
 
     # -- commands ------------------------------------------------------------------------------
-    def send_command(self, command: int, params: Sequence[float] = ()) -> CommandHandle:
+    def send_command(self, command: int, params: Sequence[float] = (),
+                     ack_timeout_s: float | None = None) -> CommandHandle:
         """Send a COMMAND_LONG and return at once; its ACK (from the backend's thread) resolves it,
-        :meth:`poll_command` retransmits it when due."""
+        :meth:`poll_command` retransmits it when due (after ``ack_timeout_s``, default half the
+        configuration's)."""
         with self._cv:
-            handle, request = self._commands.start(command, params, time.monotonic())
+            handle, request = self._commands.start(command, params, time.monotonic(), ack_timeout_s)
         self._send_command_long(request)
         return handle
 
@@ -688,14 +697,16 @@ class MavlinkBackend(abc.ABC):
         with self._cv:
             return handle.state
 
-    def run_command(self, command: int, params: Sequence[float] = ()) -> int:
+    def run_command(self, command: int, params: Sequence[float] = (), ack_timeout_s: float | None = None) -> int:
         """Send a COMMAND_LONG and wait for its final MAV_RESULT; raises :class:`VehicleError`
-        without one (retransmitted once, ``config.ack_timeout_s`` in all)."""
-        handle = self.send_command(command, params)
+        without one (retransmitted once, ``config.ack_timeout_s`` in all, or ``ack_timeout_s``
+        per attempt)."""
+        handle = self.send_command(command, params, ack_timeout_s)
         while not (st := self.poll_command(handle)).final:
             self._wait(lambda: handle.state.final, COMMAND_POLL_S)
         if st.result is None:
-            raise VehicleError(f"no COMMAND_ACK for command {command} within {self.config.ack_timeout_s:g} s")
+            waited = self.config.ack_timeout_s if ack_timeout_s is None else 2.0 * ack_timeout_s
+            raise VehicleError(f"no COMMAND_ACK for command {command} within {waited:g} s")
         return st.result
 
     def refusal(self, what: str, result: int) -> VehicleError:
@@ -830,6 +841,47 @@ class MavlinkBackend(abc.ABC):
             self.set_param(name, value)
             done.append(f"{name} = {value:g}")
         return done
+
+    def reported_tilt_deg(self) -> float:
+        """The tilt [deg] of the body's up axis from the vertical in the autopilot's attitude estimate."""
+        return math.degrees(math.acos(max(-1.0, min(1.0, self._latest_attitude()[2][2]))))
+
+    def calibrate_level(self) -> str:
+        """Calibrate the autopilot's level horizon (``--calibrate-level``): with the vehicle
+        disarmed, standing still on a level surface, MAV_CMD_PREFLIGHT_CALIBRATION param5 = 2 makes
+        the autopilot take the attitude it estimates as level (ArduPilot: the accelerometer trim
+        ``AHRS_TRIM_X/Y``; PX4: the board offsets ``SENS_BOARD_X/Y_OFF``), as a ground station's
+        "level horizon" does. It is how an accelerometer bias that reads as a tilt on the ground
+        (PX4 over the bridge: 1.8 deg) stops being flown as a thrust tilt. Then waits for the
+        estimate to settle within LEVEL_TILT_OK_DEG of level; returns a one-line account."""
+        if self.armed:
+            raise VehicleError("level calibration: the vehicle is armed (it calibrates on the ground, disarmed)")
+        prof = self.profile
+        before = self.reported_tilt_deg()
+        since = time.monotonic()
+        result = self.run_command(mavlink.MAV_CMD_PREFLIGHT_CALIBRATION, (0, 0, 0, 0, 2, 0, 0), LEVEL_ACK_TIMEOUT_S)
+        if result != mavlink.MAV_RESULT_ACCEPTED:
+            raise self.refusal("level calibration", result)
+        if prof.level_texts is not None:
+            done, failed = prof.level_texts
+            if not self._wait(lambda: self.statustext_since(since, done) or self.statustext_since(since, failed),
+                              LEVEL_RESULT_TIMEOUT_S):
+                raise VehicleError(
+                    f"level calibration: no outcome from the autopilot within {LEVEL_RESULT_TIMEOUT_S:g} s")
+            if self.statustext_since(since, failed):
+                texts = [t for t in self.statustexts_since(since) if t.startswith("[cal]")]
+                raise VehicleError(f"level calibration failed: {'; '.join(texts[-3:])}")
+        roll_name, pitch_name, unit = prof.level_params
+        values = self.read_params([roll_name, pitch_name])
+        settled = self._wait(lambda: self.reported_tilt_deg() <= LEVEL_TILT_OK_DEG, LEVEL_SETTLE_TIMEOUT_S)
+        after = self.reported_tilt_deg()
+        offsets = ", ".join(f"{n} = {values[n]:.4g} {unit}" for n in (roll_name, pitch_name) if n in values)
+        account = (f"level horizon calibrated ({offsets or 'offsets not read back'}): the estimate's tilt "
+                   f"{before:.2f} deg before, {after:.2f} deg after {time.monotonic() - since:.1f} s")
+        if not settled:
+            account += (f" (not within {LEVEL_TILT_OK_DEG:g} deg after {LEVEL_SETTLE_TIMEOUT_S:g} s: "
+                        "is the vehicle level?)")
+        return account
 
     def arm(self, limits: PreflightLimits | None = None, wait_s: float = 0.0) -> PreflightReport:
         """Arm after the pre-flight checks pass; raises :class:`PreflightError` with the reasons."""

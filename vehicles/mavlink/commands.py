@@ -91,10 +91,11 @@ class CommandState:
 class CommandHandle:
     """One started command; ``state`` is where it stands (updated by the tracker)."""
 
-    def __init__(self, request: CommandRequest, now: float, deadline: float) -> None:
+    def __init__(self, request: CommandRequest, now: float, ack_timeout_s: float) -> None:
         self.request = request
         self.sent_at = now
-        self.deadline = deadline
+        self.ack_timeout_s = ack_timeout_s
+        self.deadline = now + ack_timeout_s
         self.state = CommandState(request.command, CommandStatus.PENDING)
 
 
@@ -109,9 +110,12 @@ class CommandTracker:
         self.in_progress_timeout_s = in_progress_timeout_s
         self._open: dict[int, CommandHandle] = {}
 
-    def start(self, command: int, params: Sequence[float], now: float) -> tuple[CommandHandle, CommandRequest]:
+    def start(self, command: int, params: Sequence[float], now: float,
+              ack_timeout_s: float | None = None) -> tuple[CommandHandle, CommandRequest]:
         """Start ``command`` (parameters padded with zeros to seven): the handle, and the request
-        to send now. A command of the same id still open is superseded."""
+        to send now. A command of the same id still open is superseded. ``ack_timeout_s``: this
+        command's wait for an ACK per attempt (default the tracker's; a command the autopilot
+        answers only once it is done, such as ArduPilot's level calibration, needs longer)."""
         p = [float(x) for x in params]
         if len(p) > 7:
             raise ValueError(f"command {command}: at most 7 parameters, got {len(p)}")
@@ -120,7 +124,10 @@ class CommandTracker:
         old = self._open.pop(command, None)
         if old is not None:
             old.state = CommandState(command, CommandStatus.SUPERSEDED, attempts=old.state.attempts)
-        handle = CommandHandle(request, now, now + self.ack_timeout_s)
+        wait = self.ack_timeout_s if ack_timeout_s is None else ack_timeout_s
+        if not wait > 0.0:
+            raise ValueError(f"command {command}: expected a positive ACK timeout, got {ack_timeout_s}")
+        handle = CommandHandle(request, now, wait)
         self._open[command] = handle
         return handle, request
 
@@ -148,7 +155,7 @@ class CommandTracker:
             st = handle.state
             if st.status is CommandStatus.PENDING and st.attempts < self.attempts:
                 handle.state = CommandState(command, CommandStatus.PENDING, attempts=st.attempts + 1)
-                handle.deadline = now + self.ack_timeout_s
+                handle.deadline = now + handle.ack_timeout_s
                 req = handle.request
                 out.append(CommandRequest(req.command, req.params, st.attempts))
             else:

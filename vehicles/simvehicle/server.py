@@ -206,8 +206,12 @@ class SimVehicleServer:
         if not config.stock_params:
             self.params[self.profile.hover_param] = config.hover_norm_true
         self.params.setdefault("SYSID_THISMAV" if config.autopilot == "ardupilot" else "MAV_SYS_ID", config.system_id)
+        for name in self.profile.level_params[:2]:
+            self.params.setdefault(name, 0.0)
         self._param_types = {p.name: p.param_type for p in self.profile.params}
         self._param_order = list(self.params)
+        self._after_ack: list[str] = []
+        """STATUSTEXTs to send after the ACK of the command being answered (PX4's calibration texts)."""
         self.autopilot = AutopilotEmulator(config.autopilot, self.params, full_thrust, veh.gravity)
         self.gripper = GripperEmulator(config.gripper_close_s)
         self.crashed = False
@@ -458,6 +462,9 @@ class SimVehicleServer:
         self.link.send(ack)
         if reason:
             self._statustext(reason, severity=4)
+        for text in self._after_ack:
+            self._statustext(text)
+        self._after_ack.clear()
 
     def _run_command(self, command: int, p: tuple[float, ...]) -> tuple[int, str]:
         emu, t = self.autopilot, self.time
@@ -481,7 +488,29 @@ class SimVehicleServer:
         if command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._send_autopilot_version()
             return MavResult.ACCEPTED, ""
+        if command == mavlink.MAV_CMD_PREFLIGHT_CALIBRATION and _int(p[4]) == 2:
+            return self._level_calibration()
         return MavResult.UNSUPPORTED, ""
+
+    def _level_calibration(self) -> tuple[int, str]:
+        """The level-horizon calibration (MAV_CMD_PREFLIGHT_CALIBRATION param5 = 2) as the
+        autopilots answer it: refused armed (ArduPilot DENIED, PX4 TEMPORARILY_REJECTED) or in the
+        air; else the roll and pitch this vehicle reports join the level offsets (ArduPilot
+        AHRS_TRIM_X/Y in rad, its ACK at the end; PX4 SENS_BOARD_X/Y_OFF in degrees, ACCEPTED at
+        once, then commander's "[cal]" texts). The state reported here has no estimate error, so
+        the offsets stay ~0: the protocol is emulated, not an estimator (the bridge flies PX4's)."""
+        px4 = self.config.autopilot == "px4"
+        if self.autopilot.armed or self.airborne:
+            return (MavResult.TEMPORARILY_REJECTED if px4 else MavResult.DENIED), "calibration refused: armed or flying"
+        r = attitude_enu_flu_to_ned_frd(self.state().attitude)
+        roll, pitch = math.atan2(r[2][1], r[2][2]), -math.asin(max(-1.0, min(1.0, r[2][0])))
+        roll_name, pitch_name, unit = self.profile.level_params
+        to_unit = math.degrees if unit == "deg" else float
+        self.params[roll_name] += to_unit(roll)
+        self.params[pitch_name] += to_unit(pitch)
+        if self.profile.level_texts is not None:
+            self._after_ack.extend(["[cal] calibration started: 2 level", self.profile.level_texts[0]])
+        return MavResult.ACCEPTED, ""
 
     def _gripper(self, action: int) -> tuple[int, str]:
         t = self.time
