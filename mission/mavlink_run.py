@@ -337,8 +337,7 @@ def fly_mission(mission: Mission, run: MavlinkRun, events: EventSink,
         summary["seed"] = None
         figures = vehicle.loop_figures()
         fired = None if monitor.tripped is None else failsafe_event(monitor.tripped).data()
-        summary["link"] = {**figures, "reanchors": vehicle.reanchors,
-                           "clock_waits_cut": vehicle.clock_waits_cut, "failsafe": fired,
+        summary["link"] = {**figures, "reanchors": vehicle.reanchors, "failsafe": fired,
                            "torque_dropped": backend.torque_ignored}  # fmt: skip
         if figures:
             notice(f"control loop {figures['loop_rate_hz']:.1f} Hz over {run.backend}, tick interval median "

@@ -22,12 +22,7 @@ import pytest
 from aeromanip.vehicles.mavlink.backend import MavlinkConfig
 from aeromanip.vehicles.mavlink.frames import heading_enu_from_quaternion, level_quaternion_ned
 from aeromanip.vehicles.mavlink.link import MavlinkLink, mavlink
-from aeromanip.vehicles.mavlink.mission_vehicle import (
-    MAX_TICK_WAIT_PERIODS,
-    GripperOperation,
-    LandingOperation,
-    MissionVehicle,
-)
+from aeromanip.vehicles.mavlink.mission_vehicle import GripperOperation, LandingOperation
 from aeromanip.vehicles.mavlink.preflight import LinkSnapshot, PreflightCode, PreflightLimits, home_finding
 from aeromanip.vehicles.mavlink.pymavlink_backend import MavlinkVehicle
 from aeromanip.vehicles.mavlink.telemetry import VehicleClock
@@ -138,39 +133,6 @@ def test_clock_keeps_running_through_frozen_stamps_and_restarts_after_a_reboot()
     assert clock.at(4.0) == pytest.approx(before + 2.0, abs=0.03)  # extrapolated, not frozen
     clock.observe(4.02, 0.5)  # rebooted: its clock starts again
     assert clock.at(4.02) == pytest.approx(0.5, abs=1e-9)
-
-
-class _Clock:
-    """The two things a tick's wait reads from a backend: the vehicle clock and its rate."""
-
-    def __init__(self, running: bool, scale: float = 1.0) -> None:
-        self._h0, self._running, self.time_scale = time.monotonic(), running, scale
-
-    @property
-    def time(self) -> float:
-        return 50.0 + (self.time_scale * (time.monotonic() - self._h0) if self._running else 0.0)
-
-
-@pytest.mark.parametrize("scale", [1.0, 4.0])
-def test_a_tick_waits_for_a_running_clock_and_goes_ahead_of_one_that_stands_still(scale: float) -> None:
-    """Running: every tick waits its period (no tick cut). Standing still (an estimate that ran
-    ahead of the vehicle is held, never run backwards): each tick goes ahead after
-    MAX_TICK_WAIT_PERIODS periods of host time and is counted, so the setpoint stream never
-    pauses for the stall watchdog's 0.5 s (it used to wait until the vehicle caught up)."""
-    period = 0.02
-    running = MissionVehicle(_Clock(True, scale))  # type: ignore[arg-type]
-    start = time.monotonic()
-    for _ in range(10):
-        running.advance(period)
-    assert running.clock_waits_cut == 0
-    assert running.backend.time >= 50.0 + 9 * period  # it waited for the clock
-    still = MissionVehicle(_Clock(False, scale))  # type: ignore[arg-type]
-    for _ in range(6):
-        start = time.monotonic()
-        still.advance(period)
-        waited = time.monotonic() - start
-        assert MAX_TICK_WAIT_PERIODS * period / scale - 1e-3 <= waited < 0.5
-    assert still.clock_waits_cut == 6
 
 
 # -- command protocol: the gripper -------------------------------------------------------------

@@ -36,12 +36,7 @@ from aeromanip.vehicles.mavlink.telemetry import GripperState, StateSample
 from aeromanip.vehicles.vehicle import ActionKind, ActionOutcome, VehicleAction
 
 REANCHOR_PERIODS = 3.0
-# The longest a tick waits for the vehicle's clock, in periods of host time (the period over the
-# observed clock rate); then the tick goes ahead and the schedule re-anchors on the clock. The
-# clock never runs backwards, so an estimate that had run ahead of the vehicle used to hold the
-# loop until the vehicle caught up: over the bridge, with PX4's lockstep stepping every <= 31 ms,
-# the loop sat 0.5 s in this wait and the stall watchdog ended the mission (3 of 12 PX4 flights).
-MAX_TICK_WAIT_PERIODS = 3.0
+
 """A tick this many periods late restarts the pacing from now (rather than racing to catch up)."""
 
 
@@ -119,8 +114,6 @@ class MissionVehicle:
         self.ticks: deque[tuple[float, float]] = deque(maxlen=200000)
         """(host monotonic, vehicle) time of every setpoint sent (for the loop rate and jitter)."""
         self.reanchors = 0
-        self.clock_waits_cut = 0
-        """Ticks that went ahead without the vehicle's clock reaching their time (MAX_TICK_WAIT_PERIODS)."""
 
     # -- Vehicle -------------------------------------------------------------------------------
     @property
@@ -168,8 +161,7 @@ class MissionVehicle:
         self.ticks.append((time.monotonic(), b.time))
 
     def advance(self, duration: float) -> None:
-        """Wait until ``duration`` of vehicle time has passed since the previous tick's deadline,
-        at most MAX_TICK_WAIT_PERIODS periods of host time (then re-anchor on the clock)."""
+        """Wait until ``duration`` of vehicle time has passed since the previous tick's deadline."""
         b = self.backend
         now = b.time
         if self._next_t is None or now - self._next_t > REANCHOR_PERIODS * duration:
@@ -177,15 +169,10 @@ class MissionVehicle:
                 self.reanchors += 1
             self._next_t = now
         self._next_t += duration
-        give_up = time.monotonic() + MAX_TICK_WAIT_PERIODS * duration / max(b.time_scale, 1e-3)
         while (left := self._next_t - b.time) > 0.0:
-            if time.monotonic() >= give_up:  # the clock estimate is ahead of the vehicle or frozen
-                self.clock_waits_cut += 1
-                self._next_t = b.time
-                return
             # never more than one period per sleep: a clock rate that is briefly wrong must not
             # stall the stream (the autopilot drops a stream that pauses for COM_OF_LOSS_T)
-            time.sleep(min(left / max(b.time_scale, 1e-3), duration, max(0.0, give_up - time.monotonic())))
+            time.sleep(min(left / max(b.time_scale, 1e-3), duration))
 
     def start_action(self, action: VehicleAction) -> None:
         if self._action is not None:
