@@ -26,7 +26,7 @@ from aeromanip.vehicles.bridge.ardupilot_json import (
 )
 from aeromanip.vehicles.bridge.firmware_params import PhysicsFacts, ardupilot_params, px4_params, values
 from aeromanip.vehicles.bridge.physics import BridgePhysics, GripperOutput
-from aeromanip.vehicles.bridge.px4_hil import Px4HilServer
+from aeromanip.vehicles.bridge.px4_hil import CATCH_UP_LIMIT_S, Px4HilServer, pacing
 from aeromanip.vehicles.bridge.sensors import IMU_PERFECT, MOCAP_LAB, ZURICH_FIELD, MocapSynth
 from aeromanip.vehicles.bridge.thrust_curve import ThrustCurve, hover_fraction
 from aeromanip.vehicles.dynamics import load_preset
@@ -174,6 +174,29 @@ def facts(layout: str = "x") -> PhysicsFacts:
     motors = dataclasses.replace(IRIS.motors, layout=layout) if IRIS.motors is not None else None
     assert motors is not None
     return PhysicsFacts(motors, ThrustCurve(0.65, 0.15, 0.95), 0.52, 0.001, 0.45)
+
+
+def test_the_lockstep_paces_to_the_wall_clock_and_never_sprints_to_make_up_a_stall() -> None:
+    """A 4 ms lockstep at 1x on a simulated wall clock, each step costing 1 ms of host time and one
+    step stalling 0.5 s: before the stall it runs on schedule; after it, no window of host time
+    sees more simulated time than the window plus CATCH_UP_LIMIT_S (it used to make up the 0.5 s
+    at full speed); a small lag (20 ms) is still made up."""
+    step, cost = 0.004, 0.001
+    for stall, lag_made_up in ((0.5, False), (0.02, True)):
+        wall0 = now = 0.0
+        trace = []  # (host time, simulated time) after each step
+        for k in range(1, 1001):
+            now += cost + (stall if k == 500 else 0.0)
+            pause, wall0 = pacing(wall0, k * step, 1.0, now)
+            now += pause
+            trace.append((now, k * step))
+        before = trace[:499]
+        assert all(abs(h - v) < 1e-9 for h, v in before)  # on schedule
+        after = trace[499:]
+        sprint = max(v2 - v1 - (h2 - h1) for (h1, v1) in after[:50] for (h2, v2) in after if h2 > h1)
+        assert sprint <= CATCH_UP_LIMIT_S + cost + 1e-9
+        behind = trace[-1][0] - trace[-1][1]
+        assert (behind < 1e-9) == lag_made_up  # 20 ms is made up; 0.5 s is given up, not sprinted
 
 
 def test_px4_rotor_geometry_makes_the_physics_torques() -> None:

@@ -22,7 +22,7 @@ step; PX4 then runs its estimator and controllers and answers with one ``HIL_ACT
 
 then waits for the answer to that step (an answer stamped with this step's time) and holds it
 over the step. Paced to ``speed`` times the wall clock when the host keeps up; slower otherwise,
-with the same result (lockstep).
+with the same result (lockstep), and never faster to make up lost time (:func:`pacing`).
 """
 
 from __future__ import annotations
@@ -68,6 +68,29 @@ GPS_RATE_HZ = 10.0
 SLOW_RATE_HZ = 50.0
 GPS_TIME_OFFSET_US = 1_700_000_000_000_000
 """HIL_GPS's time is taken as UTC: the simulation's clock from a fixed date (2023-11-14)."""
+
+
+# How far the lockstep may fall behind its wall-clock schedule and still catch up [s]; further
+# behind, the schedule starts again from now instead (:func:`pacing`).
+CATCH_UP_LIMIT_S = 0.05
+
+
+def pacing(wall0: float, sim_s: float, speed: float, now: float) -> tuple[float, float]:
+    """(seconds to sleep, the schedule's new start) for a lockstep at ``sim_s`` simulated seconds
+    on a schedule started at wall time ``wall0`` at ``speed`` times real time. Ahead: sleep until
+    due. Behind by up to CATCH_UP_LIMIT_S: no sleep (it catches up). Further behind (a slow host):
+    the schedule re-starts at ``now``, so the firmware's clock never runs faster than ``speed``
+    to make up lost time (a real vehicle's clock never does; Gazebo does not either). It used to
+    sprint after a stall: the suspected cause of the runner's stall-watchdog aborts over the
+    bridge (its estimate of the vehicle clock learns the sprint's rate, runs ahead of the vehicle
+    once the sprint ends, and the loop holds its setpoints waiting on it: 3 of 12 PX4 flights at
+    stop 24)."""
+    ahead = wall0 + sim_s / speed - now
+    if ahead > 0.0:
+        return ahead, wall0
+    if ahead < -CATCH_UP_LIMIT_S:
+        return 0.0, now - sim_s / speed
+    return 0.0, wall0
 
 
 @dataclass
@@ -251,6 +274,6 @@ class Px4HilServer:
             self.timer.tick(time.monotonic())
             if self.after_step is not None:
                 self.after_step(ph.truth())
-            ahead = wall0 + step * self.hil_step / self.speed - time.monotonic()
-            if ahead > 0.0:
-                time.sleep(ahead)
+            pause, wall0 = pacing(wall0, step * self.hil_step, self.speed, time.monotonic())
+            if pause > 0.0:
+                time.sleep(pause)

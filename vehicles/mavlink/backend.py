@@ -79,6 +79,7 @@ STATUSTEXT "Gripper load grabbed" / "released" (0.5-0.6 s after the command in S
 FIRST_STATE_WAIT_S = 1.0
 """How long connecting waits for the first position and attitude (the pre-flight checks wait longer)."""
 COMMAND_POLL_S = 0.05
+"""Longest pause of a blocking command between two looks at its retransmission timer."""
 # The level-horizon calibration: its ACK wait per attempt (ArduPilot answers once it is done: a gyro
 # calibration and 0.5 s of samples), how long PX4's worker may take to report its outcome, and how
 # long the estimate then has to come back within LEVEL_TILT_OK_DEG of level [s].
@@ -86,7 +87,6 @@ LEVEL_ACK_TIMEOUT_S = 15.0
 LEVEL_RESULT_TIMEOUT_S = 60.0
 LEVEL_SETTLE_TIMEOUT_S = 30.0
 LEVEL_TILT_OK_DEG = 0.3
-"""Longest pause of a blocking command between two looks at its retransmission timer."""
 MODE_CONFIRM_S = 2.5
 """Longest wait for the vehicle to report a mode it accepted (HEARTBEAT: 1 Hz on PX4 and ArduPilot)."""
 KEEPALIVE_PERIOD_S = 0.05
