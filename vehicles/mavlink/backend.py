@@ -46,6 +46,7 @@ from aeromanip.vehicles.mavlink.frames import (
     heading_enu_from_quaternion,
     level_quaternion_ned,
     ned_to_enu,
+    tilt_from_quaternion,
     world_rate_to_body_frd,
 )
 from aeromanip.vehicles.mavlink.ground_phase import GroundPhase, GroundPhaseParams, ground_thrust, standing_attitude
@@ -843,8 +844,11 @@ class MavlinkBackend(abc.ABC):
         return done
 
     def reported_tilt_deg(self) -> float:
-        """The tilt [deg] of the body's up axis from the vertical in the autopilot's attitude estimate."""
-        return math.degrees(math.acos(max(-1.0, min(1.0, self._latest_attitude()[2][2]))))
+        """The tilt [deg] of the body's up axis from the vertical in the autopilot's attitude
+        estimate (0 before the first attitude)."""
+        with self._cv:
+            att = self._attitude
+        return 0.0 if att is None else math.degrees(tilt_from_quaternion(att.value))
 
     def calibrate_level(self) -> str:
         """Calibrate the autopilot's level horizon (``--calibrate-level``): with the vehicle

@@ -36,7 +36,6 @@ from aeromanip.vehicles.mavlink.telemetry import GripperState, StateSample
 from aeromanip.vehicles.vehicle import ActionKind, ActionOutcome, VehicleAction
 
 REANCHOR_PERIODS = 3.0
-
 """A tick this many periods late restarts the pacing from now (rather than racing to catch up)."""
 
 
