@@ -244,8 +244,12 @@ def test_killing_the_runner_mid_flight_hands_over_to_the_autopilot_timeout(
     t_fired, kind, detail = next(e for e in sv.events() if re.match(fallback, e[1]))
     if kind == "setpoint_timeout":
         last = float(re.search(r"last setpoint at ([0-9.]+) s", detail).group(1))
-        assert last >= t_line  # the runner streamed until it died ...
-        assert timeout_s - 0.005 <= t_fired - last <= timeout_s + 0.05  # ... and the vehicle fell back on time
+        # the runner streamed until it died: its printed time is its estimate of the vehicle clock,
+        # which runs ahead of the vehicle under host load by up to the stall watchdog's 0.5 s of host
+        # time (closing note, stop 24: the clock hold), so the last setpoint is compared within that
+        assert last >= t_line - 0.5 * SPEED
+        # ... and the vehicle fell back on time
+        assert timeout_s - 0.005 <= t_fired - last <= timeout_s + 0.05
     else:
         # ArduPilot's GCS-heartbeat failsafe (FS_GCS_TIMEOUT of vehicle time, heartbeats at 1 Hz of
         # host time: at 4x it can come first): LAND, and no later than the setpoint timeout
