@@ -86,6 +86,12 @@ HERMITE_VEL_COEFFS = (0.0, 1.0, 0.0, 0.0, -20.0, 45.0, -36.0, 10.0)
 HERMITE_ACC_COEFFS = (0.0, 0.0, 0.5, 0.0, -5.0, 10.0, -7.5, 2.0)
 # How far a launch may carry the vehicle beyond its end along the climb before turning back [m].
 LAUNCH_OVERSHOOT = 0.01
+# The largest peak acceleration [m/s^2] a launch brakes a lift-off at that is too fast to stop by its
+# end within the rest-to-rest limit without turning back (about 0.3 g: the thrust stays >= 70 % of
+# the weight, the attitude loop keeps its authority). Faster than that, the launch overshoots and comes
+# back: ArduCopter SITL released at 1.2 m/s 0.1 m below a 0.7 m cruise, and a climb forced to stop
+# there asked for -17 m/s^2 (thrust commands below zero, 27 deg of tilt, 0.6 m sideways, aborted).
+LAUNCH_MAX_BRAKE_ACC = 3.0
 # Over how long a launch carries the lift-off acceleration away [s] (its jerk peaks at 7.35 |a0| / this).
 LAUNCH_ACC_TIME = 0.5
 # Candidate launch durations scanned, as multiples of the rest-to-rest climb's (geometric grid),
@@ -203,17 +209,20 @@ def climb_profile(start: Vec3, velocity: Vec3, end: Vec3,
 
 
 def launch(start: Vec3, velocity: Vec3, end: Vec3, speed: float, max_start_acc: float,
-           acceleration: Vec3 = ZERO, max_acc: float = DEFAULT_MAX_ACC) -> Launch:
+           acceleration: Vec3 = ZERO, max_acc: float = DEFAULT_MAX_ACC,
+           max_brake_acc: float = LAUNCH_MAX_BRAKE_ACC) -> Launch:
     """The :class:`Launch` from ``start`` at ``velocity`` and ``acceleration`` (its norm clipped to
     ``max_start_acc`` [m/s^2]) to rest at ``end``. Its climb time is the shortest (on a geometric
     grid of 0.05-4 times the rest-to-rest climb's, refined on a grid 64 times finer) whose climb never turns
     back (its velocity along the climb stays >= 0, or >= the lift-off's when that is negative),
     goes at most :data:`LAUNCH_OVERSHOOT` beyond ``end``, and keeps its peak speed within
     ``max(speed, |velocity|)`` [m/s] and its peak acceleration within ``max_acc`` [m/s^2]. When no
-    candidate keeps all four, the one of the lowest peak acceleration among those that keep the
-    first two (a fast lift-off close below the target: a degree-7 climb cannot both brake that
-    gently and never turn back), else of all. From rest: the rest-to-rest :class:`Segment`'s
-    duration."""
+    candidate keeps all four (a fast lift-off close below the target: a degree-7 climb cannot both
+    brake that gently and never turn back): the one of the lowest peak acceleration among those that
+    keep the first two, if that is within ``max_brake_acc``; else the shortest within
+    ``max_brake_acc`` and the speed bound, which overshoots ``end`` and comes back (a lift-off too
+    fast to stop there at all); else the one of the lowest peak acceleration. From rest: the
+    rest-to-rest :class:`Segment`'s duration."""
     size = norm(acceleration)
     acc = acceleration if size <= max_start_acc else scale(max_start_acc / size, acceleration)
     dist = norm(sub(end, start))
@@ -223,23 +232,32 @@ def launch(start: Vec3, velocity: Vec3, end: Vec3, speed: float, max_start_acc: 
     along = dot(velocity, sub(end, start)) / dist if dist > 0.0 else 0.0
     speed_cap = max(speed, norm(velocity)) * (1.0 + 1e-9)
     acc_cap = max_acc * (1.0 + 1e-9)
+    brake_cap = max(max_brake_acc, max_acc) * (1.0 + 1e-9)
     grid = max(rest, 1.0) * _LAUNCH_SCAN
 
-    def checks(durations: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def checks(durations: np.ndarray, cap: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         peak_v, peak_a, over, slowest = climb_profile(start, velocity, end, durations)
         onward = (slowest >= min(0.0, along) - 1e-9) & (over <= LAUNCH_OVERSHOOT)
-        return onward & (peak_v <= speed_cap) & (peak_a <= acc_cap), onward, peak_a
+        return (peak_v <= speed_cap) & (peak_a <= cap), onward, peak_a
 
-    ok, onward, peak_a = checks(grid)
-    if not ok.any():
-        pool = np.where(onward, peak_a, np.inf) if onward.any() else peak_a
-        return Launch(start, velocity, end, float(grid[int(np.argmin(pool))]), acc)
-    first = int(np.argmax(ok))
-    hi = float(grid[first])
-    if first > 0:  # refine between the last candidate that breaks a limit and the first that keeps all
-        fine = np.linspace(float(grid[first - 1]), hi, 65)[1:]
-        hi = float(fine[int(np.argmax(checks(fine)[0]))])
-    return Launch(start, velocity, end, hi, acc)
+    def shortest(ok: np.ndarray, cap: float, need_onward: bool) -> Launch:
+        first = int(np.argmax(ok))
+        hi = float(grid[first])
+        if first > 0:  # refine between the last candidate that breaks a limit and the first that keeps all
+            fine = np.linspace(float(grid[first - 1]), hi, 65)[1:]
+            within, onward, _ = checks(fine, cap)
+            hi = float(fine[int(np.argmax(within & onward if need_onward else within))])
+        return Launch(start, velocity, end, hi, acc)
+
+    within, onward, peak_a = checks(grid, acc_cap)
+    if (within & onward).any():
+        return shortest(within & onward, acc_cap, True)
+    if onward.any() and float(np.min(peak_a[onward])) <= brake_cap:
+        return Launch(start, velocity, end, float(grid[int(np.argmin(np.where(onward, peak_a, np.inf)))]), acc)
+    braking = checks(grid, brake_cap)[0]
+    if braking.any():
+        return shortest(braking, brake_cap, False)
+    return Launch(start, velocity, end, float(grid[int(np.argmin(peak_a))]), acc)
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,7 @@ from aeromanip.mission.trajectory import (
     DEFAULT_MAX_ACC,
     HERMITE_ACC_COEFFS,
     HERMITE_VEL_COEFFS,
+    LAUNCH_MAX_BRAKE_ACC,
     LAUNCH_OVERSHOOT,
     SEPTIC_COEFFS,
     SEPTIC_PEAK_ACC,
@@ -388,6 +389,28 @@ def test_a_fast_lift_off_close_below_the_target_still_never_turns_back() -> None
     assert max(d[0][2] for d in samples) <= end[2] + LAUNCH_OVERSHOOT
     peak = max(norm(d[2]) for d in samples)
     assert DEFAULT_MAX_ACC < peak < 2.0 * 0.6
+
+
+@settings(max_examples=25, deadline=None)
+@given(vz=st.floats(1.0, 1.6), gap=st.floats(0.02, 0.2), dx=st.floats(-0.02, 0.02))
+def test_a_lift_off_too_fast_to_stop_below_the_target_overshoots_it_within_the_brake_bound(
+        vz: float, gap: float, dx: float) -> None:
+    """ArduCopter SITL's ground releases the frame at 1.1-1.6 m/s; handed over 0.1 m below a 0.7 m
+    cruise, no climb stops there within LAUNCH_MAX_BRAKE_ACC (braking at a constant deceleration
+    over the gap takes v^2 / (2 gap) >= 2.5 m/s^2 here, and a degree-7 climb peaks higher). The
+    launch then brakes within the bound, overshoots and comes back to rest at the target, and is the
+    shortest that does: 5 % shorter breaks the bound. (Forced to stop at the target it asked for
+    -17 m/s^2, below -g: commanded thrust below zero, the vehicle tilted 27 deg and drifted 0.6 m.)"""
+    start, vel, end = (dx, 0.0, 0.7 - gap), (0.0, 0.0, vz), (0.0, 0.0, 0.7)
+    path = launch(start, vel, end, 0.2, 3.0)
+    samples = _launch_samples(path)
+    assert max(norm(d[2]) for d in samples) <= LAUNCH_MAX_BRAKE_ACC * (1.0 + 1e-3)
+    assert max(d[0][2] for d in samples) > end[2] + LAUNCH_OVERSHOOT  # it could not stop in time
+    assert max(abs(d[2][0]) for d in samples) < 0.1  # the small horizontal offset is not amplified
+    p, v, a, _ = path.derivatives(path.duration)
+    assert norm(sub(p, end)) < 1e-9 and norm(v) < 1e-9 and norm(a) < 1e-9
+    peak_a = climb_profile(start, vel, end, np.array([0.95 * path.climb_time]))[1]
+    assert peak_a[0] > LAUNCH_MAX_BRAKE_ACC
 
 
 @settings(max_examples=40, deadline=None)
