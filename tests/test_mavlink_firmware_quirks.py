@@ -122,6 +122,30 @@ def test_clock_rate_and_now_survive_jitter_and_late_samples(scale: float) -> Non
     assert clock.ignored >= 1  # the overtaken late samples
 
 
+def test_clock_never_runs_ahead_of_a_vehicle_clock_that_slows_down() -> None:
+    """A lockstep SITL bridge falling behind the wall clock on a loaded host: the vehicle clock runs
+    at half rate for 3 s. The estimate stays within MAX_LEAD_S (plus one sample interval's worth of
+    rate error) of the vehicle's time, and ``now()`` never stands still for longer than the vehicle takes
+    to run that far at half rate (it held 0.55 s once the least delayed mapping of the steady rate
+    had run ahead: the loop sent no setpoint meanwhile)."""
+    clock = VehicleClock()
+    host, vehicle, lead, held, hold_since, last = 0.0, 100.0, 0.0, 0.0, 0.0, -1.0
+    while host < 12.0:
+        rate = 0.5 if 6.0 <= host < 9.0 else 1.0
+        for k in range(int(4 / rate)):  # every 5 ms between samples (20 ms of vehicle time apart)
+            h = host + k * 0.005
+            now = clock.at(h) if host > 0.0 else vehicle
+            lead = max(lead, now - (vehicle + k * 0.005 * rate))
+            if now > last:
+                held, hold_since, last = max(held, h - hold_since), h, now
+        host += 0.02 / rate
+        vehicle += 0.02
+        clock.observe(host, vehicle)
+    # between two samples the estimate runs on at the rate it fitted (1) while the vehicle runs at 0.5
+    assert lead <= VehicleClock.MAX_LEAD_S + (0.02 / 0.5) * (1.0 - 0.5)
+    assert held <= (VehicleClock.MAX_LEAD_S + 0.02) / 0.5
+
+
 def test_clock_keeps_running_through_frozen_stamps_and_restarts_after_a_reboot() -> None:
     clock = VehicleClock()
     for i in range(100):

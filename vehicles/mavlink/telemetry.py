@@ -103,7 +103,12 @@ class VehicleClock:
       arrival lies below the line through the timely ones and never decides it;
     - "now" is the newest *least delayed* mapping: the largest ``v_i + (host - h_i) scale`` over
       the last ``FRESH_S`` seconds of samples, so a late sample does not drag the clock back,
-      extrapolated (it keeps running when the stream stalls: the stale-state checks then fire).
+      extrapolated (it keeps running when the stream stalls: the stale-state checks then fire);
+    - but never more than ``MAX_LEAD_S`` ahead of the newest sample's own mapping
+      ``v_n + (host - h_n) scale``: the least delayed mapping assumes a steady rate, and a vehicle
+      clock that slows (a lockstep SITL bridge falling behind the wall clock on a loaded host:
+      rate 1 -> 0.5) left it up to 0.53 s ahead of the vehicle, which ``now()`` then held while the
+      vehicle caught up: the loop sent no setpoint for 0.55 s and the stall watchdog fired.
 
     ``now()`` never decreases. Not thread-safe: the owner locks."""
 
@@ -112,6 +117,9 @@ class VehicleClock:
     MIN_SCALE = 0.05
     MAX_SCALE = 100.0
     REBOOT_BACKSTEP_S = 1.0
+    MAX_LEAD_S = 0.05
+    """How far [s] the least delayed mapping may run ahead of the newest sample's (the transport
+    delay of the newest sample it can make up)."""
     REFIT_S = 0.1
     """Host seconds between two fits of the rate and the freshest mapping (in between a new
     sample can only move the mapping forward)."""
@@ -126,6 +134,8 @@ class VehicleClock:
         self.ignored = 0
         """Samples ignored as repeated or out of order."""
         self._fitted_at = -1e9
+        self._newest = (0.0, 0.0)
+        """(host, vehicle) time of the newest sample."""
 
     def observe(self, host: float, vehicle_s: float) -> None:
         if self._samples:
@@ -138,6 +148,7 @@ class VehicleClock:
                     self.ignored += 1
                     return
         self._samples.append((host, vehicle_s))
+        self._newest = (host, vehicle_s)
         while self._samples and host - self._samples[0][0] > self.WINDOW_S:
             self._samples.popleft()
         if self._offset is not None and host - self._fitted_at < self.REFIT_S:
@@ -172,7 +183,8 @@ class VehicleClock:
         """Vehicle time at host time ``host`` (host seconds since creation before any sample)."""
         if self._offset is None:
             return host - self._t0
-        return self._offset + host * self._scale
+        h_n, v_n = self._newest
+        return min(self._offset + host * self._scale, v_n + (host - h_n) * self._scale + self.MAX_LEAD_S)
 
     def now(self) -> float:
         self._last = max(self._last, self.at(time.monotonic()))
