@@ -122,17 +122,15 @@ def test_clock_rate_and_now_survive_jitter_and_late_samples(scale: float) -> Non
     assert clock.ignored >= 1  # the overtaken late samples
 
 
-def test_clock_never_runs_ahead_of_a_vehicle_clock_that_slows_down() -> None:
-    """A lockstep SITL bridge falling behind the wall clock on a loaded host: the vehicle clock runs
-    at half rate for 3 s. The estimate stays within MAX_LEAD_S (plus one sample interval's worth of
-    rate error) of the vehicle's time, and ``now()`` never stands still for longer than the vehicle takes
-    to run that far at half rate (it held 0.55 s once the least delayed mapping of the steady rate
-    had run ahead: the loop sent no setpoint meanwhile)."""
-    clock = VehicleClock()
+def _slowing_clock_lead_and_hold(max_lead_s: float | None) -> tuple[float, float]:
+    """A vehicle clock at rate 1, then 0.5 for 3 s, then 1 (samples 20 ms of vehicle time apart),
+    read every 5 ms of host time: how far the estimate ran ahead of the vehicle at most, and the
+    longest host time ``now()`` stood still."""
+    clock = VehicleClock(max_lead_s)
     host, vehicle, lead, held, hold_since, last = 0.0, 100.0, 0.0, 0.0, 0.0, -1.0
     while host < 12.0:
         rate = 0.5 if 6.0 <= host < 9.0 else 1.0
-        for k in range(int(4 / rate)):  # every 5 ms between samples (20 ms of vehicle time apart)
+        for k in range(int(4 / rate)):
             h = host + k * 0.005
             now = clock.at(h) if host > 0.0 else vehicle
             lead = max(lead, now - (vehicle + k * 0.005 * rate))
@@ -141,9 +139,22 @@ def test_clock_never_runs_ahead_of_a_vehicle_clock_that_slows_down() -> None:
         host += 0.02 / rate
         vehicle += 0.02
         clock.observe(host, vehicle)
+    return lead, held
+
+
+def test_a_bounded_clock_never_runs_ahead_of_a_vehicle_clock_that_slows_down() -> None:
+    """PX4 in lockstep with the bridge, falling behind the wall clock on a loaded host and never
+    making the time up. Unbounded, the least delayed mapping of the steady rate runs ahead of the
+    vehicle (0.53 s here: ``now()`` then stands still while the vehicle catches up, and the loop
+    sends nothing; over the bridge 0.55 s, the stall watchdog fired). Bounded by 50 ms (PX4's
+    profile), the lead stays within it plus one sample interval's rate error, and the longest stand
+    is what the vehicle takes to run that far at half rate."""
+    lead, held = _slowing_clock_lead_and_hold(None)
+    assert lead > 0.3 and held > 0.5
+    lead, held = _slowing_clock_lead_and_hold(0.05)
     # between two samples the estimate runs on at the rate it fitted (1) while the vehicle runs at 0.5
-    assert lead <= VehicleClock.MAX_LEAD_S + (0.02 / 0.5) * (1.0 - 0.5)
-    assert held <= (VehicleClock.MAX_LEAD_S + 0.02) / 0.5
+    assert lead <= 0.05 + (0.02 / 0.5) * (1.0 - 0.5)
+    assert held <= (0.05 + 0.02) / 0.5
 
 
 def test_clock_keeps_running_through_frozen_stamps_and_restarts_after_a_reboot() -> None:

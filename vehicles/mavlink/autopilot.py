@@ -179,7 +179,9 @@ class AutopilotProfile:
     0.5 s; PX4: COM_SPOOLUP_TIME 1 s). level_params: where the level-horizon calibration
     (MAV_CMD_PREFLIGHT_CALIBRATION, param5 = 2) puts its roll and pitch offsets, and their unit;
     level_texts: the STATUSTEXT prefixes with which the autopilot reports that calibration done /
-    failed (None: its COMMAND_ACK comes at the end and is the outcome).
+    failed (None: its COMMAND_ACK comes at the end and is the outcome). clock_max_lead_s: the
+    bound on how far the runner's estimate of the vehicle clock may run ahead of the newest
+    sample's mapping (:class:`~aeromanip.vehicles.mavlink.telemetry.VehicleClock`; None: none).
     """
 
     name: AutopilotName
@@ -198,6 +200,7 @@ class AutopilotProfile:
     checked_versions: str = ""
     level_params: tuple[str, str, str] = ("", "", "")
     level_texts: tuple[str, str] | None = None
+    clock_max_lead_s: float | None = None
 
     def param(self, name: str) -> ParamSpec:
         for spec in self.params:
@@ -261,6 +264,11 @@ PX4 = AutopilotProfile(
     timeout_param="COM_OF_LOSS_T",
     stream_before_mode_s=1.0,
     spool_up_s=1.0,
+    # 50 ms: over our bridge PX4's lockstep never makes lost time up (its pacing restarts the
+    # schedule), and the clock estimate ran ahead of it (stall-watchdog aborts, 1-3 in 7-12 flights;
+    # none in 5 with the bound). Harmless on a vehicle with a steady clock: its newest sample is late
+    # only by the transport.
+    clock_max_lead_s=0.05,
     params=(
         ParamSpec("COM_OF_LOSS_T", _F, 1.0, 1.0),
         ParamSpec("COM_OBL_RC_ACT", _I32, 0, 4),

@@ -198,7 +198,7 @@ class MavlinkBackend(abc.ABC):
         self._battery: tuple[float | None, float | None] = (None, None)
         self._first_state_host: float | None = None
         self._pos_rate, self._att_rate = RateMeter(), RateMeter()
-        self._clock = VehicleClock()
+        self._clock = VehicleClock(self.profile.clock_max_lead_s)
         self._commands = CommandTracker(config.ack_timeout_s / 2.0, attempts=2)
         self.target_system = 1
         self.target_component = 1
@@ -907,6 +907,8 @@ class MavlinkBackend(abc.ABC):
             raise VehicleError(f"{cfg.url}: expected {cfg.autopilot} but the vehicle is {found}")
         self.autopilot = found
         self.profile = ap.profile(found)
+        with self._cv:
+            self._clock.max_lead_s = self.profile.clock_max_lead_s
 
     def _wait_for_heartbeat(self) -> None:
         cfg = self.config

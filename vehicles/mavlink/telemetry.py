@@ -104,11 +104,15 @@ class VehicleClock:
     - "now" is the newest *least delayed* mapping: the largest ``v_i + (host - h_i) scale`` over
       the last ``FRESH_S`` seconds of samples, so a late sample does not drag the clock back,
       extrapolated (it keeps running when the stream stalls: the stale-state checks then fire);
-    - but never more than ``MAX_LEAD_S`` ahead of the newest sample's own mapping
-      ``v_n + (host - h_n) scale``: the least delayed mapping assumes a steady rate, and a vehicle
-      clock that slows (a lockstep SITL bridge falling behind the wall clock on a loaded host:
-      rate 1 -> 0.5) left it up to 0.53 s ahead of the vehicle, which ``now()`` then held while the
-      vehicle caught up: the loop sent no setpoint for 0.55 s and the stall watchdog fired.
+    - with ``max_lead_s`` set (the autopilot profile's ``clock_max_lead_s``): never more than that
+      ahead of the newest sample's own mapping ``v_n + (host - h_n) scale``. The least delayed
+      mapping assumes a vehicle clock that keeps its rate or catches up after a stall (a real
+      vehicle; ArduPilot's SITL, which runs flat out until it is back on schedule). A clock that
+      slows and never makes the time up (PX4 in lockstep with our bridge, whose pacing restarts its
+      schedule after a stall; rate 1 -> 0.5 in a test) left it up to 0.53 s ahead of the vehicle,
+      which ``now()`` then held while the vehicle caught up: no setpoint for 0.55 s, the stall
+      watchdog fired. The bound is off (None) by default: on ArduCopter SITL over the bridge it
+      made the clock follow every stall-and-sprint (reanchors 3-14 a flight instead of 0).
 
     ``now()`` never decreases. Not thread-safe: the owner locks."""
 
@@ -117,14 +121,13 @@ class VehicleClock:
     MIN_SCALE = 0.05
     MAX_SCALE = 100.0
     REBOOT_BACKSTEP_S = 1.0
-    MAX_LEAD_S = 0.05
-    """How far [s] the least delayed mapping may run ahead of the newest sample's (the transport
-    delay of the newest sample it can make up)."""
     REFIT_S = 0.1
     """Host seconds between two fits of the rate and the freshest mapping (in between a new
     sample can only move the mapping forward)."""
 
-    def __init__(self) -> None:
+    def __init__(self, max_lead_s: float | None = None) -> None:
+        self.max_lead_s = max_lead_s
+        """How far [s] the least delayed mapping may run ahead of the newest sample's (None: no bound)."""
         self._samples: deque[tuple[float, float]] = deque(maxlen=4000)
         self._t0 = time.monotonic()
         self._last = 0.0
@@ -183,8 +186,11 @@ class VehicleClock:
         """Vehicle time at host time ``host`` (host seconds since creation before any sample)."""
         if self._offset is None:
             return host - self._t0
+        mapped = self._offset + host * self._scale
+        if self.max_lead_s is None:
+            return mapped
         h_n, v_n = self._newest
-        return min(self._offset + host * self._scale, v_n + (host - h_n) * self._scale + self.MAX_LEAD_S)
+        return min(mapped, v_n + (host - h_n) * self._scale + self.max_lead_s)
 
     def now(self) -> float:
         self._last = max(self._last, self.at(time.monotonic()))
