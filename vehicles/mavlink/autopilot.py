@@ -266,7 +266,7 @@ PX4 = AutopilotProfile(
     spool_up_s=1.0,
     # 50 ms: over our bridge PX4's lockstep never makes lost time up (its pacing restarts the
     # schedule), and the clock estimate ran ahead of it (stall-watchdog aborts, 1-3 in 7-12 flights;
-    # none in 5 with the bound). Harmless on a vehicle with a steady clock: its newest sample is late
+    # none in 7 with the bound). Harmless on a vehicle with a steady clock: its newest sample is late
     # only by the transport.
     clock_max_lead_s=0.05,
     params=(

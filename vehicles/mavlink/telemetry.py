@@ -111,8 +111,8 @@ class VehicleClock:
       slows and never makes the time up (PX4 in lockstep with our bridge, whose pacing restarts its
       schedule after a stall; rate 1 -> 0.5 in a test) left it up to 0.53 s ahead of the vehicle,
       which ``now()`` then held while the vehicle caught up: no setpoint for 0.55 s, the stall
-      watchdog fired. The bound is off (None) by default: on ArduCopter SITL over the bridge it
-      made the clock follow every stall-and-sprint (reanchors 3-14 a flight instead of 0).
+      watchdog fired. Off (None) by default and for ArduPilot, whose SITL catches up (flown with
+      the bound, its bridge flights' stale-state trips followed the host's load as they do without).
 
     ``now()`` never decreases. Not thread-safe: the owner locks."""
 
