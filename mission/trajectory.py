@@ -235,26 +235,30 @@ def launch(start: Vec3, velocity: Vec3, end: Vec3, speed: float, max_start_acc: 
     brake_cap = max(max_brake_acc, max_acc) * (1.0 + 1e-9)
     grid = max(rest, 1.0) * _LAUNCH_SCAN
 
-    def checks(durations: np.ndarray, cap: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def checks(durations: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per candidate: within the speed bound, never turning back (and at most
+        LAUNCH_OVERSHOOT beyond ``end``), and the peak acceleration."""
         peak_v, peak_a, over, slowest = climb_profile(start, velocity, end, durations)
         onward = (slowest >= min(0.0, along) - 1e-9) & (over <= LAUNCH_OVERSHOOT)
-        return (peak_v <= speed_cap) & (peak_a <= cap), onward, peak_a
+        return peak_v <= speed_cap, onward, peak_a
 
     def shortest(ok: np.ndarray, cap: float, need_onward: bool) -> Launch:
         first = int(np.argmax(ok))
         hi = float(grid[first])
         if first > 0:  # refine between the last candidate that breaks a limit and the first that keeps all
             fine = np.linspace(float(grid[first - 1]), hi, 65)[1:]
-            within, onward, _ = checks(fine, cap)
-            hi = float(fine[int(np.argmax(within & onward if need_onward else within))])
+            speed_ok, onward, peak = checks(fine)
+            keep = speed_ok & (peak <= cap) & (onward if need_onward else True)
+            hi = float(fine[int(np.argmax(keep))])
         return Launch(start, velocity, end, hi, acc)
 
-    within, onward, peak_a = checks(grid, acc_cap)
-    if (within & onward).any():
-        return shortest(within & onward, acc_cap, True)
+    speed_ok, onward, peak_a = checks(grid)
+    gentle = speed_ok & onward & (peak_a <= acc_cap)
+    if gentle.any():
+        return shortest(gentle, acc_cap, True)
     if onward.any() and float(np.min(peak_a[onward])) <= brake_cap:
         return Launch(start, velocity, end, float(grid[int(np.argmin(np.where(onward, peak_a, np.inf)))]), acc)
-    braking = checks(grid, brake_cap)[0]
+    braking = speed_ok & (peak_a <= brake_cap)
     if braking.any():
         return shortest(braking, brake_cap, False)
     return Launch(start, velocity, end, float(grid[int(np.argmin(peak_a))]), acc)

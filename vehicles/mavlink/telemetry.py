@@ -137,8 +137,6 @@ class VehicleClock:
         self.ignored = 0
         """Samples ignored as repeated or out of order."""
         self._fitted_at = -1e9
-        self._newest = (0.0, 0.0)
-        """(host, vehicle) time of the newest sample."""
 
     def observe(self, host: float, vehicle_s: float) -> None:
         if self._samples:
@@ -151,7 +149,6 @@ class VehicleClock:
                     self.ignored += 1
                     return
         self._samples.append((host, vehicle_s))
-        self._newest = (host, vehicle_s)
         while self._samples and host - self._samples[0][0] > self.WINDOW_S:
             self._samples.popleft()
         if self._offset is not None and host - self._fitted_at < self.REFIT_S:
@@ -189,7 +186,7 @@ class VehicleClock:
         mapped = self._offset + host * self._scale
         if self.max_lead_s is None:
             return mapped
-        h_n, v_n = self._newest
+        h_n, v_n = self._samples[-1]  # the newest never leaves the window; with an offset there is one
         return min(mapped, v_n + (host - h_n) * self._scale + self.max_lead_s)
 
     def now(self) -> float:
